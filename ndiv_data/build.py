@@ -1,0 +1,135 @@
+"""Assemble sparse.h5 and dense.h5 of a task: states, sampled rows, splits, hidden constraint."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ndiv_data.constraints import stack_params
+from ndiv_data.errors import NdivError
+from ndiv_data.generate import Job, make_splits, plan_units, run_parallel, split_counts, versions
+from ndiv_data.io import schema
+from ndiv_data.io.writer import write_dataset
+from ndiv_data.tasks import get_task
+
+MAX_IMAGE_SIZE = 128
+MIN_IMAGE_SIZE = 16
+
+
+@dataclass(frozen=True)
+class GenerateRequest:
+    task: str
+    out: Path
+    n: int = 600
+    dense_n: int = 10_000
+    dense: bool = True
+    states: int | None = None  # training states (sparse); None = the task's default
+    test_states: int | None = None  # held-out states (dense); None = the task's default
+    seed: int = 0
+    image_size: int = 64
+    device: str = "cpu"
+    workers: int = 1
+    task_overrides: dict = field(default_factory=dict)
+
+    def check(self) -> None:
+        if self.n <= 0:
+            raise NdivError(f"--n must be a positive number of samples, got {self.n}")
+        if self.dense and self.dense_n <= 0:
+            raise NdivError(f"--dense-n must be positive, got {self.dense_n}")
+        if not MIN_IMAGE_SIZE <= self.image_size <= MAX_IMAGE_SIZE:
+            raise NdivError(f"--image-size must lie in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}], got {self.image_size}")
+        for name, value in (("--states", self.states), ("--test-states", self.test_states)):
+            if value is not None and value <= 0:
+                raise NdivError(f"{name} must be positive, got {value}")
+        if self.workers <= 0:
+            raise NdivError(f"--workers must be positive, got {self.workers}")
+        if self.seed < 0:
+            raise NdivError(f"--seed must be non-negative, got {self.seed}")
+
+
+def state_ids(task, kind: str, n_train: int, n_test: int) -> list[int]:
+    """Sparse files hold states 0..M-1, dense files the held-out M..M+T-1 (a fixed-state task: 0 in both)."""
+    if task.fixed_state:
+        return [0]
+    return list(range(n_train)) if kind == "sparse" else list(range(n_train, n_train + n_test))
+
+
+def root_attrs(task, kind: str, seed: int, num_states: int, num_samples: int, image_size: int) -> dict:
+    return {
+        "schema": schema.SCHEMA_NAME,
+        "schema_version": schema.SCHEMA_VERSION,
+        "task": task.name,
+        "kind": kind,
+        "seed": int(seed),
+        "num_states": int(num_states),
+        "num_samples": int(num_samples),
+        "action_names": list(task.action_names),
+        "action_units": list(task.action_units),
+        "action_low": np.asarray(task.action_low, np.float64),
+        "action_high": np.asarray(task.action_high, np.float64),
+        "state_layout": task.state_layout(),
+        "image_size": int(image_size),
+        "sim_params": task.sim_params(),
+        "generator": versions(),
+    }
+
+
+def build_kind(req: GenerateRequest, kind: str, progress=None) -> tuple[dict, dict, dict]:
+    """(attrs, arrays, group_attrs) of one file."""
+    task = get_task(req.task, **req.task_overrides)
+    n_train = 1 if task.fixed_state else (req.states or task.default_states)
+    n_test = 1 if task.fixed_state else (req.test_states or task.default_test_states)
+    ids = state_ids(task, kind, n_train, n_test)
+    total = req.n if kind == "sparse" else req.dense_n * len(ids)
+    per_state = split_counts(req.n, len(ids)) if kind == "sparse" else [req.dense_n] * len(ids)
+    if min(per_state) <= 0:
+        raise NdivError(f"--n {req.n} is fewer than the {len(ids)} training states; give each state at least one sample")
+    job = Job(req.task, dict(req.task_overrides), kind, req.seed, req.image_size, req.device)
+    rows = run_parallel(job, plan_units(per_state, ids), req.workers, progress)
+    states = np.stack([task.state_for(req.seed, sid) for sid in ids]).astype(np.float32)
+    arrays = {
+        "action": rows["action"],
+        "state_index": rows["state_index"],
+        "next_state": rows["next_state"],
+        "next_image": rows["next_image"],
+        "states/id": np.asarray(ids, np.int64),
+        "states/state": states,
+        "states/image": task.render(states, req.image_size),
+    }
+    group_attrs = {}
+    if kind == "sparse":
+        arrays["splits/train"], arrays["splits/val"] = make_splits(total, req.seed)
+    else:
+        regions = [task.region_for(req.seed, sid, s) for sid, s in zip(ids, states)]
+        arrays["constraint/component"] = rows["component"]
+        for name, value in stack_params(regions).items():
+            arrays[f"constraint/params/{name}"] = value
+        group_attrs["constraint"] = {
+            "family": regions[0].family,
+            "num_components": np.asarray([r.num_components for r in regions], np.int32),
+            "description": f"{task.name}: see specs/tasks.md",
+        }
+    attrs = root_attrs(task, kind, req.seed, len(ids), total, req.image_size)
+    return attrs, arrays, group_attrs
+
+
+def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
+    """Write req.out/sparse.h5 (and dense.h5) with their sidecars; return the paths written."""
+    req.check()
+    written = []
+    kinds = ["sparse", "dense"] if req.dense else ["sparse"]
+    for kind in kinds:
+        path = Path(req.out) / f"{kind}.h5"
+        progress = progress_factory(kind, expected_rows(req, kind)) if progress_factory else None
+        attrs, arrays, group_attrs = build_kind(req, kind, progress)
+        written.append(write_dataset(path, attrs, arrays, group_attrs))
+    return written
+
+
+def expected_rows(req: GenerateRequest, kind: str) -> int:
+    task = get_task(req.task, **req.task_overrides)
+    if kind == "sparse":
+        return req.n
+    n_test = 1 if task.fixed_state else (req.test_states or task.default_test_states)
+    return req.dense_n * n_test

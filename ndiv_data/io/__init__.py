@@ -1,0 +1,1 @@
+"""Reading and writing ndiv dataset files (see specs/dataset.md)."""

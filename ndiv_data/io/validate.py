@@ -1,0 +1,129 @@
+"""Deep validation of a dataset file: structure, shapes, dtypes, per-array and whole-file checksums.
+
+Every failure is one DatasetError line; corruption (a flipped byte, a truncated file) is reported
+as such, whether HDF5's fletcher32 filter, a per-array sha256 or the sidecar's sha256 catches it.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ndiv_data.errors import DatasetError
+from ndiv_data.io import schema
+from ndiv_data.io.reader import DatasetInfo, open_h5, read_info
+from ndiv_data.io.writer import array_sha256, file_sha256, sidecar_path
+
+
+def _check_array(f: h5py.File, path: Path, name: str, dtype: str, rank: int) -> h5py.Dataset:
+    if name not in f:
+        raise DatasetError(f"{path} lacks the required array {name!r}")
+    dset = f[name]
+    if not isinstance(dset, h5py.Dataset):
+        raise DatasetError(f"{path}: {name!r} is a group, expected an array")
+    if str(dset.dtype) != dtype or dset.ndim != rank:
+        raise DatasetError(f"{path}: {name!r} is {dset.dtype} rank {dset.ndim}, expected {dtype} rank {rank}")
+    return dset
+
+
+def _read(dset: h5py.Dataset, path: Path) -> np.ndarray:
+    try:
+        return dset[()]
+    except OSError as exc:
+        raise DatasetError(f"{path} is corrupt: {dset.name} fails its HDF5 checksum ({str(exc).splitlines()[0]})") from None
+
+
+def _check_structure(f: h5py.File, path: Path, info: DatasetInfo) -> dict:
+    arrays = dict(schema.ROW_ARRAYS) | dict(schema.STATE_ARRAYS)
+    arrays |= schema.SPLIT_ARRAYS if info.kind == "sparse" else schema.DENSE_ARRAYS
+    dsets = {name: _check_array(f, path, name, *spec) for name, spec in arrays.items()}
+    n, m = info.num_samples, info.num_states
+    size = info.image_size
+    expected = {
+        "action": (n, info.action_dim),
+        "state_index": (n,),
+        "next_state": (n, info.state_dim),
+        "next_image": (n, size, size, 3),
+        "states/id": (m,),
+        "states/state": (m, info.state_dim),
+        "states/image": (m, size, size, 3),
+    }
+    if info.kind == "dense":
+        expected["constraint/component"] = (n,)
+    for name, shape in expected.items():
+        if dsets[name].shape != shape:
+            raise DatasetError(f"{path}: {name!r} has shape {dsets[name].shape}, expected {shape}")
+    if len(info.action_units) != info.action_dim or info.action_low.shape != (info.action_dim,):
+        raise DatasetError(f"{path}: action_names, action_units and action_low/high disagree in length")
+    if not np.all(info.action_high > info.action_low):
+        raise DatasetError(f"{path}: action_high must exceed action_low in every dimension")
+    if info.kind == "sparse" and schema.CONSTRAINT_GROUP in f:
+        raise DatasetError(f"{path}: a sparse file must not carry the hidden constraint")
+    if info.kind == "dense" and "splits" in f:
+        raise DatasetError(f"{path}: a dense file carries no training splits")
+    return dsets
+
+
+def _check_values(f: h5py.File, path: Path, info: DatasetInfo, dsets: dict) -> None:
+    names = [d.name.lstrip("/") for d in _all_datasets(f)]
+    values = {}
+    for name in names:
+        dset = f[name]
+        data = _read(dset, path)
+        stored = dset.attrs.get(schema.CHECKSUM_ATTR)
+        if stored is None:
+            raise DatasetError(f"{path}: array {name!r} has no sha256 attribute")
+        if array_sha256(data) != (stored.decode() if isinstance(stored, bytes) else stored):
+            raise DatasetError(f"{path} is corrupt: array {name!r} does not match its sha256")
+        if name in dsets and dsets[name].ndim < 4:
+            values[name] = data
+    index = values["state_index"]
+    if index.size and (index.min() < 0 or index.max() >= info.num_states):
+        raise DatasetError(f"{path}: state_index points outside the {info.num_states} states")
+    action = values["action"]
+    if not np.all(np.isfinite(action)) or not np.all(np.isfinite(values["next_state"])):
+        raise DatasetError(f"{path}: action or next_state holds NaN or inf")
+    span = info.action_high - info.action_low
+    if action.size and (np.any(action < info.action_low - 1e-6 * span) or np.any(action > info.action_high + 1e-6 * span)):
+        raise DatasetError(f"{path}: some actions lie outside [action_low, action_high]")
+    if info.kind == "sparse":
+        train, val = values["splits/train"], values["splits/val"]
+        rows = np.concatenate([train, val])
+        if rows.size != info.num_samples or not np.array_equal(np.sort(rows), np.arange(info.num_samples)):
+            raise DatasetError(f"{path}: splits/train and splits/val must partition the rows")
+
+
+def _all_datasets(f: h5py.File) -> list:
+    found = []
+    f.visititems(lambda _, obj: found.append(obj) if isinstance(obj, h5py.Dataset) else None)
+    return found
+
+
+def verify_sidecar(path: Path) -> None:
+    side = sidecar_path(path)
+    if not side.exists():
+        raise DatasetError(f"{path}: its sidecar {side.name} is missing")
+    try:
+        body = json.loads(side.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise DatasetError(f"{path}: its sidecar {side.name} is not valid JSON") from None
+    if body.get("sha256") != file_sha256(path):
+        raise DatasetError(f"{path} is corrupt or was changed: its sha256 differs from {side.name}")
+
+
+def validate(path, check_sidecar: bool = True, deep: bool = True) -> DatasetInfo:
+    """Validate the file at `path`; return its DatasetInfo, or raise one-line DatasetError."""
+    path = Path(path)
+    with open_h5(path) as f:
+        try:
+            info = read_info(f, path)
+            dsets = _check_structure(f, path, info)
+            if deep:
+                _check_values(f, path, info, dsets)
+        except (OSError, KeyError, RuntimeError) as exc:
+            raise DatasetError(f"{path} is corrupt ({str(exc).splitlines()[0]})") from None
+    if check_sidecar:
+        verify_sidecar(path)
+    return info

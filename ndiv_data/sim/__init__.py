@@ -1,0 +1,1 @@
+"""Warp simulations, one file per physical system, each with its NumPy reference."""
