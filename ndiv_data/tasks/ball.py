@@ -50,12 +50,9 @@ class BallTask(Task):
     def simulate(self, states: np.ndarray, actions: np.ndarray, device: str = "cpu") -> np.ndarray:
         return simulate_warp(states, actions, self.params, device)
 
-    def _view_half(self) -> float:
-        return self.params.half_extent * 1.08
-
     def render(self, states: np.ndarray, size: int) -> np.ndarray:
         p = self.params
-        view = self._view_half()
+        view = self.view_half()
         out = np.empty((len(states), size, size, 3), np.uint8)
         centers = render.world_to_pixel(np.asarray(states)[:, :2], view, size)
         for k in range(len(states)):
@@ -67,7 +64,7 @@ class BallTask(Task):
     def draw_actions(self, image: np.ndarray, state: np.ndarray, actions: np.ndarray, colors) -> np.ndarray:
         """Pushes as arrows from the ball, length proportional to the impulse."""
         img = image.copy()
-        view, size = self._view_half(), image.shape[0]
+        view, size = self.view_half(), image.shape[0]
         tail = render.world_to_pixel(state[:2], view, size)
         scale = 0.9 * self.params.half_extent / float(self.action_high.max())
         heads = render.world_to_pixel(state[:2] + np.asarray(actions)[:, :2] * scale, view, size)

@@ -46,6 +46,9 @@ class Task:
     default_test_states = 1  # held-out states in dense.h5
     params: object  # a frozen dataclass of simulation and rendering parameters
 
+    # Convention: __init__(**overrides) builds `params` from keyword overrides, so that
+    # get_task(info.task, **info.sim_params) rebuilds the task exactly as a file recorded it.
+
     @property
     def action_dim(self) -> int:
         return len(self.action_names)
@@ -64,6 +67,14 @@ class Task:
 
     def sim_params(self) -> dict:
         return dataclasses.asdict(self.params)
+
+    def view_half(self) -> float:
+        """Half-width (m) of the square region the images show: the table plus a margin."""
+        return 1.08 * float(self.params.half_extent)
+
+    def state_point(self, states: np.ndarray) -> np.ndarray:
+        """One (x, y) point per state, in metres, for scatter plots; by default the first two numbers."""
+        return np.asarray(states)[:, :2]
 
     # --- to implement -------------------------------------------------------------------------
     def make_state(self, rng: np.random.Generator) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""Command-line front ends (installed as the package `ndiv_cli`): parse, call the packages, print."""

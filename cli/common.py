@@ -1,0 +1,50 @@
+"""What both command-line programs share: one-line errors, exit codes, progress bars."""
+from __future__ import annotations
+
+import sys
+
+import click
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ndiv_data.errors import NdivError
+
+console = Console(stderr=True)
+
+
+def new_app(help_text: str) -> typer.Typer:
+    return typer.Typer(help=help_text, no_args_is_help=True, add_completion=False,
+                       pretty_exceptions_enable=False, rich_markup_mode=None)
+
+
+def run(app: typer.Typer, prog: str, argv=None) -> int:
+    """Run a typer app; bad input ends in one `error:` line and a non-zero exit, never a traceback."""
+    try:
+        app(args=argv, prog_name=prog, standalone_mode=False)
+    except click.exceptions.NoArgsIsHelpError as exc:
+        click.echo(exc.ctx.get_help() if exc.ctx else "", err=True)
+        return 2
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        print(f"{prog}: error: interrupted", file=sys.stderr)
+        return 130
+    except click.ClickException as exc:
+        print(f"{prog}: error: {exc.format_message()}", file=sys.stderr)
+        return exc.exit_code or 2
+    except NdivError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{prog}: error: interrupted (nothing was written at the final path)", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        print(f"{prog}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return 1
+    return 0
+
+
+def progress_bar() -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    console=console, transient=False)

@@ -1,0 +1,102 @@
+"""ndiv-data: generate, inspect, validate and preview ndiv datasets."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ndiv_cli.common import console, new_app, progress_bar, run
+
+app = new_app("Simulate manipulation tasks and write, inspect, validate and preview ndiv datasets.")
+
+
+@app.command()
+def generate(
+    task: str = typer.Argument(..., help="Task name (see `ndiv-data tasks`)."),
+    n: int = typer.Option(600, help="Samples in sparse.h5 (spread over the training states)."),
+    dense_n: int = typer.Option(10_000, help="Ground-truth samples per held-out state in dense.h5."),
+    dense: bool = typer.Option(True, "--dense/--no-dense", help="Also write dense.h5."),
+    states: Optional[int] = typer.Option(None, help="Training states (multi-state tasks; default: the task's)."),
+    test_states: Optional[int] = typer.Option(None, help="Held-out states in dense.h5 (multi-state tasks)."),
+    seed: int = typer.Option(0, help="Seed: the same seed gives the same files."),
+    out: Optional[Path] = typer.Option(None, help="Output folder (default: data/TASK)."),
+    image_size: int = typer.Option(64, help="Image side in pixels (16-128)."),
+    device: str = typer.Option("cpu", help="Warp device: cpu or cuda."),
+    workers: int = typer.Option(1, help="Worker processes (the files do not depend on it)."),
+) -> None:
+    """Write OUT/sparse.h5 and OUT/dense.h5 (with JSON sidecars) for TASK."""
+    from ndiv_data.build import GenerateRequest, generate as build
+    from ndiv_data.sim.warp_setup import warp_device
+    from ndiv_data.tasks import get_task
+
+    get_task(task)
+    req = GenerateRequest(task=task, out=out or Path("data") / task, n=n, dense_n=dense_n, dense=dense,
+                          states=states, test_states=test_states, seed=seed, image_size=image_size,
+                          device=device, workers=workers)
+    req.check()
+    warp_device(device)
+    with progress_bar() as bar:
+        def factory(kind, total):
+            tid = bar.add_task(f"{task} {kind}", total=total)
+            return lambda rows: bar.advance(tid, rows)
+
+        paths = build(req, factory)
+    for path in paths:
+        console.print(f"wrote {path}")
+
+
+@app.command("tasks")
+def list_tasks() -> None:
+    """List the registered tasks."""
+    from ndiv_data.tasks import REGISTRY
+
+    for name in sorted(REGISTRY):
+        task = REGISTRY[name]
+        print(f"{name:8s} {task.summary}  actions: {', '.join(task.action_names)}")
+
+
+@app.command()
+def info(path: Path = typer.Argument(..., help="A sparse.h5 or dense.h5 file.")) -> None:
+    """Print a readable summary of a dataset file."""
+    from ndiv_data.summary import summary_lines
+
+    print("\n".join(summary_lines(path)))
+
+
+@app.command()
+def validate(path: Path = typer.Argument(..., help="A sparse.h5 or dense.h5 file.")) -> None:
+    """Check schema, shapes, dtypes and checksums: exit 0 when valid, 1 with the reason when not."""
+    from ndiv_data.errors import DatasetError
+    from ndiv_data.io.validate import validate as check
+
+    try:
+        info = check(path)
+    except DatasetError as exc:
+        print(f"invalid: {exc}", file=sys.stderr)
+        raise typer.Exit(1)
+    print(f"valid: {path} ({info.kind}, task {info.task}, {info.num_samples} samples, {info.num_states} states, "
+          f"schema {info.schema_version}, sha256 matches the sidecar)")
+
+
+@app.command()
+def preview(
+    path: Path = typer.Argument(..., help="A sparse.h5 or dense.h5 file."),
+    out: Optional[Path] = typer.Option(None, help="PNG to write (default: beside PATH, NAME_preview.png)."),
+    max_states: int = typer.Option(4, help="State images to show."),
+) -> None:
+    """Draw state images with actions as arrows, and scatters of actions and outcomes (PNG)."""
+    from ndiv_data.preview import write_preview
+
+    target = out or path.with_name(f"{path.stem}_preview.png")
+    write_preview(path, target, max_states=max_states)
+    console.print(f"wrote {target}")
+
+
+def main() -> None:
+    sys.exit(run(app, "ndiv-data"))
+
+
+if __name__ == "__main__":
+    main()
