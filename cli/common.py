@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import sys
 
-import click
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -22,17 +21,11 @@ def run(app: typer.Typer, prog: str, argv=None) -> int:
     """Run a typer app; bad input ends in one `error:` line and a non-zero exit, never a traceback."""
     try:
         app(args=argv, prog_name=prog, standalone_mode=False)
-    except click.exceptions.NoArgsIsHelpError as exc:
-        click.echo(exc.ctx.get_help() if exc.ctx else "", err=True)
-        return 2
-    except click.exceptions.Exit as exc:
+    except typer.Exit as exc:
         return exc.exit_code
-    except click.exceptions.Abort:
+    except typer.Abort:
         print(f"{prog}: error: interrupted", file=sys.stderr)
         return 130
-    except click.ClickException as exc:
-        print(f"{prog}: error: {exc.format_message()}", file=sys.stderr)
-        return exc.exit_code or 2
     except NdivError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1
@@ -42,6 +35,15 @@ def run(app: typer.Typer, prog: str, argv=None) -> int:
     except OSError as exc:
         print(f"{prog}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
         return 1
+    except Exception as exc:
+        # Usage errors come from click or from the copy of click that newer typer vendors: match by shape.
+        if not (hasattr(exc, "format_message") and hasattr(exc, "exit_code")):
+            raise
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            print(exc.format_message(), file=sys.stderr)
+            return 2
+        print(f"{prog}: error: {exc.format_message()}", file=sys.stderr)
+        return exc.exit_code or 2
     return 0
 
 

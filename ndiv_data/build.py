@@ -1,6 +1,7 @@
 """Assemble sparse.h5 and dense.h5 of a task: states, sampled rows, splits, hidden constraint."""
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,6 +47,19 @@ class GenerateRequest:
             raise NdivError(f"--workers must be positive, got {self.workers}")
         if self.seed < 0:
             raise NdivError(f"--seed must be non-negative, got {self.seed}")
+        check_writable_folder(Path(self.out))
+
+
+def check_writable_folder(folder: Path) -> None:
+    """Create `folder` if needed and make sure files can be written there, before any work starts."""
+    if folder.exists() and not folder.is_dir():
+        raise NdivError(f"output path exists and is not a folder: {folder}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NdivError(f"cannot create folder {folder}: {exc.strerror}") from None
+    if not os.access(folder, os.W_OK):
+        raise NdivError(f"folder is not writable: {folder}")
 
 
 def state_ids(task, kind: str, n_train: int, n_test: int) -> list[int]:
