@@ -20,7 +20,8 @@ def new_app(help_text: str) -> typer.Typer:
 def run(app: typer.Typer, prog: str, argv=None) -> int:
     """Run a typer app; bad input ends in one `error:` line and a non-zero exit, never a traceback."""
     try:
-        app(args=argv, prog_name=prog, standalone_mode=False)
+        # without standalone mode, click returns the code of a typer.Exit instead of raising it
+        code = app(args=argv, prog_name=prog, standalone_mode=False)
     except typer.Exit as exc:
         return exc.exit_code
     except typer.Abort:
@@ -44,7 +45,7 @@ def run(app: typer.Typer, prog: str, argv=None) -> int:
             return 2
         print(f"{prog}: error: {exc.format_message()}", file=sys.stderr)
         return exc.exit_code or 2
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 def progress_bar() -> Progress:

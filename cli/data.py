@@ -35,8 +35,8 @@ def generate(
     req = GenerateRequest(task=task, out=out or Path("data") / task, n=n, dense_n=dense_n, dense=dense,
                           states=states, test_states=test_states, seed=seed, image_size=image_size,
                           device=device, workers=workers)
-    req.check()
     warp_device(device)
+    req.check()
     with progress_bar() as bar:
         def factory(kind, total):
             tid = bar.add_task(f"{task} {kind}", total=total)

@@ -63,10 +63,18 @@ def open_h5(path) -> h5py.File:
         raise DatasetError(f"{path} is corrupt or truncated (HDF5 cannot open it: {str(exc).splitlines()[0]})") from None
     try:
         check_header(f, path)
+    except (OSError, KeyError, RuntimeError, ValueError) as exc:
+        f.close()
+        raise corrupt(path, exc) from None
     except BaseException:
         f.close()
         raise
     return f
+
+
+def corrupt(path, exc: BaseException) -> DatasetError:
+    first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return DatasetError(f"{path} is corrupt ({first})")
 
 
 def check_header(f: h5py.File, path: Path) -> None:
@@ -127,7 +135,11 @@ class NdivDataset:
     def __init__(self, path):
         self.path = Path(path)
         self.file = open_h5(self.path)
-        self.info = read_info(self.file, self.path)
+        try:
+            self.info = read_info(self.file, self.path)
+        except (OSError, KeyError, RuntimeError, ValueError) as exc:
+            self.file.close()
+            raise corrupt(self.path, exc) from None
 
     def __getitem__(self, name: str) -> h5py.Dataset:
         if name not in self.file:

@@ -13,7 +13,7 @@ import numpy as np
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
-from ndiv_data.io.reader import DatasetInfo, open_h5, read_info
+from ndiv_data.io.reader import DatasetInfo, corrupt, open_h5, read_info
 from ndiv_data.io.writer import array_sha256, file_sha256, sidecar_path
 
 
@@ -122,8 +122,8 @@ def validate(path, check_sidecar: bool = True, deep: bool = True) -> DatasetInfo
             dsets = _check_structure(f, path, info)
             if deep:
                 _check_values(f, path, info, dsets)
-        except (OSError, KeyError, RuntimeError) as exc:
-            raise DatasetError(f"{path} is corrupt ({str(exc).splitlines()[0]})") from None
+        except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise corrupt(path, exc) from None
     if check_sidecar:
         verify_sidecar(path)
     return info

@@ -1,0 +1,97 @@
+"""ndiv_train.evaluate on real ball data with hand-made rows of known quality (no trained model needed)."""
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from ndiv_data.errors import DatasetError, NdivError
+from ndiv_train import evaluate, references
+
+
+@pytest.fixture(scope="module")
+def ball(tmp_path_factory):
+    from ndiv_data.build import GenerateRequest, generate
+
+    out = tmp_path_factory.mktemp("ball_eval")
+    generate(GenerateRequest("ball", out, n=600, dense_n=4000, seed=0, image_size=32))
+    truth = references.load_truth(out / "dense.h5")
+    return out, truth, references.load_train(out / "sparse.h5", truth)
+
+
+class RegionSampler:
+    """Valid actions by rejection from the hidden region; next states from the nearest truth action."""
+
+    def __init__(self, truth):
+        self.truth = truth
+
+    def sample(self, state, n, rng):
+        out = []
+        while sum(len(o) for o in out) < n:
+            cand = rng.uniform(-1, 1, (4 * n, 2))
+            out.append(cand[state.region.component(self.truth.denormalize(cand)) >= 0])
+        return np.concatenate(out)[:n]
+
+    def predict(self, state, actions):
+        return state.next_states[cKDTree(state.actions).query(actions)[1]]
+
+    def prior(self, n, rng):
+        return rng.uniform(0, 1, (n, 2))
+
+    def decode(self, state, z):
+        return 2 * z - 1  # a uniform "generator": its segments leave the valid set
+
+
+class CollapsedSampler(RegionSampler):
+    def sample(self, state, n, rng):
+        return np.repeat(super().sample(state, 1, rng), n, axis=0)
+
+
+def test_truth_halves_are_disjoint_valid_and_sized(ball):
+    _, truth, train = ball
+    (state,) = truth.states
+    assert truth.n == 2000 and state.actions.shape == (2000, 2) and state.oracle_actions.shape == (2000, 2)
+    assert not np.isin(state.actions[:, 0], state.oracle_actions[:, 0]).any()
+    assert (state.labels >= 0).all() and state.region.num_components == 5
+    assert train.actions.shape[1] == 2 and train.next_states is not None  # fixed state: next states known
+
+
+def test_rows_rank_as_their_construction_says(ball):
+    _, truth, train = ball
+    samplers = {"perfect": RegionSampler(truth), "collapsed": CollapsedSampler(truth)}
+    result, samples = evaluate.evaluate(truth, train, samplers, {"method": "test"}, seed=0)
+    rows = result["rows"]
+    assert set(rows) == {"perfect", "collapsed", "oracle", "train", "gaussian", "uniform"}
+    for name in ("perfect", "oracle"):
+        assert rows[name]["validity"] == 1.0 and rows[name]["modes"] == 1.0
+        assert rows[name]["jsd"] < 0.5 * rows["gaussian"]["jsd"]
+        assert rows[name]["sw"] < 0.5 * rows["uniform"]["sw"]
+        assert rows[name]["coverage"] > 0.9
+    assert rows["collapsed"]["modes"] == 0.2 and rows["collapsed"]["coverage"] < 0.05
+    assert rows["uniform"]["validity"] < 0.5
+    assert rows["oracle"]["next_jsd"] < rows["collapsed"]["next_jsd"]
+    assert rows["gaussian"]["next_jsd"] is None  # reference next states only after re-simulation
+    assert rows["train"]["next_jsd"] is not None
+    # The uniform decoder's segments cross the gaps, so fewer interior points stay valid than endpoints.
+    assert 0 < rows["perfect"]["interp_validity"] < 0.9 and rows["perfect"]["interp_bridge"] > 0.2
+    assert samples["perfect/0/actions"].shape == (2000, 2)
+    assert samples["truth/0/actions"].shape == (2000, 2)
+
+
+def test_eval_json_round_trip_and_errors(ball, tmp_path):
+    out, truth, train = ball
+    result, samples = evaluate.evaluate(truth, train, {}, {"method": "none"}, seed=1)
+    path = evaluate.write_eval(tmp_path / "eval.json", result, samples)
+    back = evaluate.read_eval(tmp_path)
+    assert back["rows"] == json.loads(path.read_text())["rows"] and back["task"] == "ball"
+    assert evaluate.samples_path(path).exists()
+    assert len(evaluate.summary_lines(back)) == 1 + 4
+    with pytest.raises(DatasetError, match="dense file"):
+        references.load_truth(out / "sparse.h5")
+    with pytest.raises(DatasetError, match="out of range"):
+        references.load_truth(out / "dense.h5", n=2001)
+    with pytest.raises(DatasetError, match="sparse file"):
+        references.load_train(out / "dense.h5", truth)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(NdivError, match="not an ndiv evaluation"):
+        evaluate.read_eval(tmp_path / "bad.json")
