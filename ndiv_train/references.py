@@ -1,0 +1,148 @@
+"""The ground truth of an evaluation and the reference rows (specs/evaluation.md, sections 1 and 4).
+
+Per test state of a dense file: the truth half and the oracle half of its rows, its hidden region,
+and the next-state frame fitted on the truth; from the sparse file: the `train`, `gaussian` and
+`uniform` reference samples. Pure NumPy/h5py (no torch, no Warp).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ndiv_data.errors import DatasetError
+from ndiv_data.io.reader import NdivDataset
+
+MAX_JSD_FEATURES = 4  # next states with more components are projected on the truth's leading axes
+BOX_MARGIN = 0.1  # the next-state JSD grid extends 10 % of the truth's range on each side
+REFERENCES = ("oracle", "train", "gaussian", "uniform")
+
+
+@dataclass(frozen=True)
+class StateFrame:
+    """The truth-fitted frame of next states: centred, one isotropic scale, <= 4 JSD features."""
+
+    mean: np.ndarray
+    scale: float
+    axes: np.ndarray  # (S, k) projection for the JSD features
+    low: np.ndarray
+    high: np.ndarray
+
+    @classmethod
+    def fit(cls, truth_next: np.ndarray) -> "StateFrame":
+        x = np.asarray(truth_next, np.float64)
+        mean = x.mean(0)
+        scale = float(np.sqrt(((x - mean) ** 2).sum(1).mean())) or 1.0  # a truth that never moves: unscaled
+        centred = (x - mean) / scale
+        if x.shape[1] <= MAX_JSD_FEATURES:
+            axes = np.eye(x.shape[1])
+        else:
+            axes = np.linalg.svd(centred, full_matrices=False)[2][:MAX_JSD_FEATURES].T
+        feats = centred @ axes
+        lo, hi = feats.min(0), feats.max(0)
+        pad = BOX_MARGIN * np.maximum(hi - lo, 1e-6)
+        return cls(mean, scale, axes, lo - pad, hi + pad)
+
+    def standardise(self, next_states: np.ndarray) -> np.ndarray:
+        return (np.asarray(next_states, np.float64) - self.mean) / self.scale
+
+    def features(self, next_states: np.ndarray) -> np.ndarray:
+        return self.standardise(next_states) @ self.axes
+
+
+@dataclass
+class StateTruth:
+    row: int  # row in the dense file's states table
+    state: np.ndarray
+    image: np.ndarray
+    region: object  # ndiv_data.constraints region, physical units
+    actions: np.ndarray  # truth half, normalised
+    labels: np.ndarray
+    next_states: np.ndarray
+    oracle_actions: np.ndarray
+    oracle_next: np.ndarray
+    frame: StateFrame
+
+
+@dataclass
+class Truth:
+    """Everything an evaluation compares with, read once from a dense file."""
+
+    path: str
+    task: str
+    low: np.ndarray
+    high: np.ndarray
+    sim_params: dict
+    n: int
+    states: list[StateTruth]
+
+    def normalize(self, actions: np.ndarray) -> np.ndarray:
+        return 2.0 * (np.asarray(actions, np.float64) - self.low) / (self.high - self.low) - 1.0
+
+    def denormalize(self, actions: np.ndarray) -> np.ndarray:
+        return (np.asarray(actions, np.float64) + 1.0) * 0.5 * (self.high - self.low) + self.low
+
+
+def load_truth(dense_path, n: int | None = None, max_states: int | None = None) -> Truth:
+    """Split each state's dense rows into the truth and oracle halves of n rows (default: half)."""
+    with NdivDataset(dense_path) as ds:
+        if ds.info.kind != "dense" or not ds.info.has_constraint:
+            raise DatasetError(f"{dense_path} is a {ds.info.kind} file; evaluation needs a dense file (with the hidden constraint)")
+        index = ds.array("state_index")
+        actions, next_states = ds.array("action"), ds.array("next_state")
+        images, states = ds.array("states/image"), ds.array("states/state")
+        rows = range(min(ds.info.num_states, max_states or ds.info.num_states))
+        counts = np.bincount(index, minlength=ds.info.num_states)
+        half = int(min(counts[list(rows)]) // 2)
+        n = half if n is None else int(n)
+        if not 1 < n <= half:
+            raise DatasetError(f"--n {n} is out of range: {dense_path} has {2 * half} rows per state, so n must lie in [2, {half}]")
+        out = []
+        for r in rows:
+            sel = np.flatnonzero(index == r)
+            a, s = actions[sel], next_states[sel]
+            region = ds.constraint(r)
+            out.append(StateTruth(
+                row=r, state=states[r], image=images[r], region=region,
+                actions=ds.normalize_action(a[:n]).astype(np.float64), labels=region.component(a[:n]),
+                next_states=s[:n].astype(np.float64),
+                oracle_actions=ds.normalize_action(a[n:2 * n]).astype(np.float64),
+                oracle_next=s[n:2 * n].astype(np.float64), frame=StateFrame.fit(s[:n]),
+            ))
+        return Truth(str(dense_path), ds.info.task, ds.info.action_low, ds.info.action_high,
+                     ds.info.sim_params, n, out)
+
+
+@dataclass
+class TrainSamples:
+    """The sparse file's training-split actions (normalised) and, for a fixed-state task, next states."""
+
+    actions: np.ndarray
+    next_states: np.ndarray | None
+
+
+def load_train(sparse_path, truth: Truth) -> TrainSamples:
+    with NdivDataset(sparse_path) as ds:
+        if ds.info.kind != "sparse":
+            raise DatasetError(f"{sparse_path} is a {ds.info.kind} file; the train references need the sparse file")
+        if ds.info.task != truth.task or not np.allclose(ds.info.action_low, truth.low) \
+                or not np.allclose(ds.info.action_high, truth.high):
+            raise DatasetError(f"{sparse_path} (task {ds.info.task}) does not match the dense file {truth.path} (task {truth.task})")
+        train = ds.split("train")
+        actions = ds.normalize_action(ds.array("action")[train]).astype(np.float64)
+        fixed = ds.info.num_states == 1 and len(truth.states) == 1 and np.allclose(
+            ds.array("states/state")[0], truth.states[0].state)
+        next_states = ds.array("next_state")[train].astype(np.float64) if fixed else None
+        return TrainSamples(actions, next_states)
+
+
+def reference_samples(state: StateTruth, train: TrainSamples, n: int, rng: np.random.Generator) -> dict:
+    """name -> (normalised actions, next states or None) for the four reference rows."""
+    dim = train.actions.shape[1]
+    mean, cov = train.actions.mean(0), np.atleast_2d(np.cov(train.actions, rowvar=False))
+    return {
+        "oracle": (state.oracle_actions, state.oracle_next),
+        "train": (train.actions, train.next_states),
+        "gaussian": (rng.multivariate_normal(mean, cov, size=n), None),
+        "uniform": (rng.uniform(-1.0, 1.0, size=(n, dim)), None),
+    }
