@@ -1,0 +1,43 @@
+# The two commands of the README: `make demo` (set up + main job) and `make test`.
+# Everything installs into .venv in this folder; torch is pinned through constraints.txt
+# (the CPU build 2.13.0; any other spec pulls a multi-GB CUDA build here).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PIP := $(BIN)/pip install --disable-pip-version-check -q -c constraints.txt
+TASK ?= ball
+
+.PHONY: install install-test demo test bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(VENV)/.core: pyproject.toml constraints.txt | $(BIN)/python
+	$(PIP) -e '.[dev]'
+	touch $@
+
+$(VENV)/.test: $(VENV)/.core pyproject.toml
+	$(PIP) -e '.[dev,loaders]'
+	touch $@
+
+install: $(VENV)/.core
+
+install-test: $(VENV)/.test
+
+## set up, then the main job on the default task: generate -> inspect -> preview
+demo: install
+	$(BIN)/ndiv-data generate $(TASK)
+	$(BIN)/ndiv-data info data/$(TASK)/sparse.h5
+	$(BIN)/ndiv-data validate data/$(TASK)/dense.h5
+	$(BIN)/ndiv-data preview data/$(TASK)/dense.h5 --out data/$(TASK)/preview.png
+
+## the test suite (installs the optional loader frameworks it exercises)
+test: install-test
+	$(BIN)/python -m pytest -q
+
+## speed claims, measured side by side (not part of the tests)
+bench: install
+	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) data runs report
