@@ -1,0 +1,163 @@
+"""`ndiv-train report`: Table 1 (Markdown, CSV, JSON; mean ± std over seeds) and Figures 2-3.
+
+Reads any number of eval.json files (or run folders holding one), groups them by task and row,
+applies the tie rule of specs/evaluation.md (section 4) and checks the issue's claims per task.
+"""
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from ndiv_data.errors import NdivError
+from ndiv_train.evaluate import read_eval
+from ndiv_train.references import REFERENCES
+from ndiv_train.scoring import METRIC_BY_KEY, METRICS
+
+METHOD_ORDER = ("vae", "gan", "ndiv")
+TIE_FRACTION = 0.1
+SEED_KEYS = ("fd", "jsd", "next_fd", "next_jsd")  # the seed's Table 1 columns
+CLAIM_KEYS = ("jsd", "sw", "coverage")  # ndiv must beat both baselines on these (issue 6)
+
+
+def find_evals(paths) -> list[dict]:
+    if not paths:
+        raise NdivError("report needs at least one eval.json or run folder")
+    return [read_eval(p) for p in paths]
+
+
+def _row_order(names) -> list[str]:
+    methods = [m for m in METHOD_ORDER if m in names]
+    extras = sorted(n for n in names if n not in METHOD_ORDER and n not in REFERENCES)
+    return methods + extras + [r for r in REFERENCES if r in names]
+
+
+def aggregate(evals: list[dict]) -> dict:
+    """{task: {row: {metric: {mean, std, count}}}}; references counted once per (task, seed)."""
+    values = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    seen_refs = set()
+    for ev in sorted(evals, key=lambda e: (e["task"], e["seed"], e.get("method", ""))):
+        task = ev["task"]
+        fresh = (task, ev["seed"]) not in seen_refs
+        seen_refs.add((task, ev["seed"]))
+        for row, scores in ev["rows"].items():
+            if row in REFERENCES and not fresh:
+                continue
+            for key, value in scores.items():
+                if value is not None:
+                    values[task][row][key].append(float(value))
+    table = {}
+    for task, rows in values.items():
+        table[task] = {}
+        for row in _row_order(rows):
+            table[task][row] = {k: _stats(v) for k, v in sorted(rows[row].items())}
+    return table
+
+
+def _stats(v: list[float]) -> dict:
+    return {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else None, "count": len(v)}
+
+
+def _mean(rows: dict, row: str, key: str):
+    cell = rows.get(row, {}).get(key)
+    return None if cell is None else cell["mean"]
+
+
+def non_discriminative(rows: dict) -> list[str]:
+    """Metrics under which `gaussian` comes within 10 % of the uniform-oracle gap of `oracle`."""
+    out = []
+    for m in METRICS:
+        g, o, u = (_mean(rows, r, m.key) for r in ("gaussian", "oracle", "uniform"))
+        if None not in (g, o, u) and abs(g - o) <= TIE_FRACTION * abs(u - o):
+            out.append(m.key)
+    return out
+
+
+def claims(rows: dict) -> list[str]:
+    """The issue's claims, checked on the means: ndiv beats both baselines; validity >= the cGAN's."""
+    if not all(m in rows for m in METHOD_ORDER):
+        return []
+    lines = []
+    for key in CLAIM_KEYS:
+        metric = METRIC_BY_KEY[key]
+        nd, others = _mean(rows, "ndiv", key), [_mean(rows, m, key) for m in ("vae", "gan")]
+        if nd is None or None in others:
+            continue
+        better = all(nd > o if metric.higher_is_better else nd < o for o in others)
+        lines.append(f"ndiv {'beats' if better else 'does NOT beat'} both baselines on {metric.label}")
+    nd, gan = _mean(rows, "ndiv", "validity"), _mean(rows, "gan", "validity")
+    if nd is not None and gan is not None:
+        lines.append(f"ndiv validity {'is no worse than' if nd >= gan else 'is WORSE than'} the cGAN's ({nd:.3f} vs {gan:.3f})")
+    return lines
+
+
+def _cell(stats: dict | None) -> str:
+    if stats is None:
+        return "–"
+    text = f"{stats['mean']:.4f}"
+    return text if stats["std"] is None else f"{text} ± {stats['std']:.4f}"
+
+
+def _columns(rows: dict, keys) -> list[str]:
+    return [k for k in keys if any(k in r for r in rows.values())]
+
+
+def markdown(table: dict, evals: list[dict]) -> str:
+    seed_keys = list(SEED_KEYS)
+    beyond = [m.key for m in METRICS if m.key not in SEED_KEYS]
+    out = ["# Table 1", "", "Mean ± std (ddof 1) over seeds; cells with one seed show the mean only. "
+           "Protocol: specs/evaluation.md. † = the metric cannot rank methods for this task (tie rule).", ""]
+    for task, rows in table.items():
+        ties = set(non_discriminative(rows))
+        seeds = sorted({e["seed"] for e in evals if e["task"] == task})
+        out += [f"## {task}", "", f"seeds: {', '.join(map(str, seeds))}; n = "
+                f"{sorted({e['n'] for e in evals if e['task'] == task})} samples per state", ""]
+        for title, keys in (("As in the seed", seed_keys), ("Beyond the seed", beyond)):
+            cols = _columns(rows, keys)
+            if not cols:
+                continue
+            head = [METRIC_BY_KEY[k].label + (" †" if k in ties else "") + (" ↑" if METRIC_BY_KEY[k].higher_is_better else " ↓")
+                    for k in cols]
+            out += [f"### {title}", "", "| row | " + " | ".join(head) + " |", "|---" * (len(cols) + 1) + "|"]
+            for row, cells in rows.items():
+                out.append(f"| {row} | " + " | ".join(_cell(cells.get(k)) for k in cols) + " |")
+            out.append("")
+        if ties:
+            out += [f"Under {', '.join(METRIC_BY_KEY[k].label for k in sorted(ties))} the fitted Gaussian ties the "
+                    f"oracle on {task}: these metrics cannot rank methods for this task.", ""]
+        for line in claims(rows):
+            out.append(f"- {line}")
+        out.append("")
+    return "\n".join(out)
+
+
+def write_csv(path: Path, table: dict) -> None:
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["task", "row", "metric", "mean", "std", "count"])
+        for task, rows in table.items():
+            for row, cells in rows.items():
+                for key, s in cells.items():
+                    writer.writerow([task, row, key, repr(s["mean"]), "" if s["std"] is None else repr(s["std"]), s["count"]])
+
+
+def write_report(paths, out, figures: bool = True) -> list[Path]:
+    evals = find_evals(paths)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = aggregate(evals)
+    payload = {"table": table, "non_discriminative": {t: non_discriminative(r) for t, r in table.items()},
+               "claims": {t: claims(r) for t, r in table.items()},
+               "sources": [e["_path"] for e in evals]}
+    written = [out / "table1.md", out / "table1.csv", out / "table1.json"]
+    written[0].write_text(markdown(table, evals))
+    write_csv(written[1], table)
+    written[2].write_text(json.dumps(payload, indent=1, sort_keys=True))
+    if figures:
+        from ndiv_train.figures import write_figures
+
+        written += write_figures(evals, out)
+    return written

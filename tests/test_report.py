@@ -1,0 +1,93 @@
+"""ndiv_train.report: aggregation over seeds, the tie rule, the claims, tables and figures."""
+import csv
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from ndiv_data.errors import NdivError
+from ndiv_train import evaluate, references, report
+
+
+class Rows:
+    """A method of controllable quality: a fraction `spread` of its samples uniform, the rest valid."""
+
+    def __init__(self, truth, spread):
+        self.truth, self.spread = truth, spread
+
+    def sample(self, state, n, rng):
+        valid = state.oracle_actions[rng.integers(0, len(state.oracle_actions), n)]
+        noise = rng.uniform(-1, 1, (n, valid.shape[1]))
+        return np.where(rng.random((n, 1)) < self.spread, noise, valid)
+
+    def predict(self, state, actions):
+        return state.oracle_next[: len(actions)]
+
+
+@pytest.fixture(scope="module")
+def evals(tmp_path_factory):
+    from ndiv_data.build import GenerateRequest, generate
+
+    root = tmp_path_factory.mktemp("report")
+    generate(GenerateRequest("ball", root / "data", n=400, dense_n=2000, seed=0, image_size=32))
+    truth = references.load_truth(root / "data" / "dense.h5")
+    train = references.load_train(root / "data" / "sparse.h5", truth)
+    paths = []
+    for method, spread in (("vae", 0.5), ("gan", 0.3), ("ndiv", 0.05)):
+        for seed in (0, 1):
+            result, samples = evaluate.evaluate(truth, train, {method: Rows(truth, spread)},
+                                                {"method": method, "run": f"runs/{method}{seed}"}, seed)
+            paths.append(evaluate.write_eval(root / f"{method}{seed}" / "eval.json", result, samples))
+    return root, paths
+
+
+def test_aggregate_is_mean_and_sample_std_over_seeds(evals):
+    root, paths = evals
+    loaded = report.find_evals([p.parent for p in paths])  # run folders work as well as files
+    table = report.aggregate(loaded)
+    rows = table["ball"]
+    assert list(rows) == ["vae", "gan", "ndiv", "oracle", "train", "gaussian", "uniform"]
+    jsd = [json.loads(p.read_text())["rows"]["ndiv"]["jsd"] for p in paths if "ndiv" in p.parent.name]
+    assert rows["ndiv"]["jsd"]["mean"] == pytest.approx(np.mean(jsd))
+    assert rows["ndiv"]["jsd"]["std"] == pytest.approx(np.std(jsd, ddof=1))
+    assert rows["oracle"]["jsd"]["count"] == 2  # references once per seed, not once per run
+    assert rows["ndiv"]["jsd"]["mean"] < rows["gan"]["jsd"]["mean"] < rows["vae"]["jsd"]["mean"]
+
+
+def test_tie_rule_flags_fd_on_the_multimodal_ball_but_not_jsd(evals):
+    _, paths = evals
+    rows = report.aggregate(report.find_evals(paths))["ball"]
+    ties = report.non_discriminative(rows)
+    assert "fd" in ties and "jsd" not in ties and "sw" not in ties
+    fake = {r: {"jsd": {"mean": v}} for r, v in (("oracle", 0.0), ("gaussian", 0.5), ("uniform", 1.0))}
+    assert report.non_discriminative(fake) == []
+    fake["gaussian"]["jsd"]["mean"] = 0.09
+    assert report.non_discriminative(fake) == ["jsd"]
+
+
+def test_report_writes_tables_claims_and_figures(evals):
+    root, paths = evals
+    written = report.write_report(paths, root / "report")
+    names = {p.name for p in written}
+    assert {"table1.md", "table1.csv", "table1.json", "fig2_ball.png", "fig3_ball.png"} <= names
+    md = (root / "report" / "table1.md").read_text()
+    assert "## ball" in md and " ± " in md and "cannot rank methods" in md
+    assert "ndiv beats both baselines on JSD (action)" in md
+    with open(root / "report" / "table1.csv") as handle:
+        records = list(csv.DictReader(handle))
+    assert {r["row"] for r in records} >= {"ndiv", "oracle"} and all(r["task"] == "ball" for r in records)
+    payload = json.loads((root / "report" / "table1.json").read_text())
+    assert "fd" in payload["non_discriminative"]["ball"]
+    fig2 = cv2.imread(str(root / "report" / "fig2_ball.png"))
+    assert fig2.shape[1] > 4 * 256 and fig2.shape[0] > 2 * 256  # truth + 3 methods, actions and next states
+    assert (fig2 < 250).mean() > 0.01  # points were drawn, not just a white canvas
+    fig3 = cv2.imread(str(root / "report" / "fig3_ball.png"))
+    assert fig3.shape[1] > 4 * 256
+
+
+def test_report_errors_are_one_line(tmp_path):
+    with pytest.raises(NdivError, match="no evaluation"):
+        report.find_evals([tmp_path])
+    with pytest.raises(NdivError, match="at least one"):
+        report.find_evals([])
