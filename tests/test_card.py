@@ -1,0 +1,90 @@
+"""Croissant cards: content, sha256 per file, the validate check, and the reference validator."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from ndiv_data.errors import DatasetError
+from ndiv_data.io.card import CARD_NAME, HDF5_MIME, build_card, verify_card, write_card
+from ndiv_data.io.writer import file_sha256
+
+
+@pytest.fixture()
+def folder(ball_dir, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(ball_dir, out)
+    (out / CARD_NAME).unlink(missing_ok=True)
+    return out
+
+
+def test_card_lists_every_file_with_its_sha256(folder):
+    card_file = write_card(folder)
+    assert card_file == folder / CARD_NAME
+    card = json.loads(card_file.read_text())
+    assert card["conformsTo"] == "http://mlcommons.org/croissant/1.1" and card["@type"] == "sc:Dataset"
+    objects = {o["contentUrl"]: o for o in card["distribution"]}
+    assert set(objects) == {"sparse.h5", "sparse.json", "dense.h5", "dense.json"}
+    for name, obj in objects.items():
+        assert obj["@type"] == "cr:FileObject"
+        assert obj["sha256"] == file_sha256(folder / name)
+        assert obj["encodingFormat"] == (HDF5_MIME if name.endswith(".h5") else "application/json")
+    assert card["recordSet"] == [] and "no" in card["description"] and "HDF5" in card["description"]
+    names = {v["name"] for v in card["variableMeasured"]}
+    assert {"sparse.h5:next_image", "dense.h5:constraint/component"} <= names
+    assert write_card(folder / "sparse.h5") == card_file  # a file names its folder's card
+
+
+def test_validate_checks_the_card(folder):
+    assert verify_card(folder / "sparse.h5") is False  # no card yet: nothing to check
+    write_card(folder)
+    assert verify_card(folder / "sparse.h5") is True
+    card = json.loads((folder / CARD_NAME).read_text())
+    card["distribution"][0]["sha256"] = "0" * 64
+    (folder / CARD_NAME).write_text(json.dumps(card))
+    changed = card["distribution"][0]["contentUrl"]
+    with pytest.raises(DatasetError, match="sha256 differs from croissant.json"):
+        verify_card(folder / changed)
+    card["distribution"] = [o for o in card["distribution"] if o["contentUrl"] != "dense.h5"]
+    (folder / CARD_NAME).write_text(json.dumps(card))
+    with pytest.raises(DatasetError, match="does not list dense.h5"):
+        verify_card(folder / "dense.h5")
+    (folder / CARD_NAME).write_text("[1, 2")
+    with pytest.raises(DatasetError, match="not a valid Croissant card"):
+        verify_card(folder / "dense.h5")
+
+
+def test_card_refuses_a_bad_file(folder):
+    with open(folder / "dense.h5", "r+b") as handle:
+        handle.truncate(folder.joinpath("dense.h5").stat().st_size // 2)
+    with pytest.raises(DatasetError):
+        build_card(folder)
+    (folder / "empty").mkdir()
+    with pytest.raises(DatasetError, match="no .h5"):
+        build_card(folder / "empty")
+
+
+def test_cli_card_and_validate(folder):
+    run = lambda *args: subprocess.run([sys.executable, "-m", "ndiv_cli.data", *args], capture_output=True, text=True)
+    done = run("card", str(folder))
+    assert done.returncode == 0, done.stderr
+    assert "croissant.json" in done.stdout + done.stderr  # the CLI's console writes to stderr
+    done = run("validate", str(folder / "sparse.h5"))
+    assert done.returncode == 0 and "and the card" in done.stdout, done.stdout + done.stderr
+    shutil.copy(folder / "dense.h5", folder / "sparse.h5")
+    shutil.copy(folder / "dense.json", folder / "sparse.json")  # sidecar agrees, the card does not
+    done = run("validate", str(folder / "sparse.h5"))
+    assert done.returncode == 1 and "croissant.json" in done.stderr and "Traceback" not in done.stderr
+    done = run("card", str(folder / "missing"))
+    assert done.returncode != 0 and "Traceback" not in done.stderr
+
+
+def test_reference_validator_accepts_the_card(folder):
+    mlc = pytest.importorskip("mlcroissant", reason="the `loaders` test extra installs mlcroissant")
+    write_card(folder)
+    metadata = mlc.Dataset(str(folder / CARD_NAME)).metadata
+    assert sorted(d.name for d in metadata.distribution) == ["dense.h5", "dense.json", "sparse.h5", "sparse.json"]
+    assert not metadata.ctx.issues.errors
