@@ -71,13 +71,24 @@ def validate(path: Path = typer.Argument(..., help="A sparse.h5 or dense.h5 file
     from ndiv_data.errors import DatasetError
     from ndiv_data.io.validate import validate as check
 
+    from ndiv_data.io.card import verify_card
+
     try:
         info = check(path)
+        carded = verify_card(path)
     except DatasetError as exc:
         print(f"invalid: {exc}", file=sys.stderr)
         raise typer.Exit(1)
     print(f"valid: {path} ({info.kind}, task {info.task}, {info.num_samples} samples, {info.num_states} states, "
-          f"schema {info.schema_version}, sha256 matches the sidecar)")
+          f"schema {info.schema_version}, sha256 matches the sidecar{' and the card' if carded else ''})")
+
+
+@app.command()
+def card(path: Path = typer.Argument(..., help="A dataset folder, or a file in it.")) -> None:
+    """Write the folder's Croissant 1.1 card (croissant.json): metadata, and each file with its sha256."""
+    from ndiv_data.io.card import write_card
+
+    console.print(f"wrote {write_card(path)}")
 
 
 @app.command()
