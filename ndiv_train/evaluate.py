@@ -59,7 +59,7 @@ def evaluate_samplers(truth: Truth, train: TrainSamples, samplers: dict, seed: i
             actions, next_states = _row_samples(name, samplers.get(name), state, train, truth.n, rng, refs)
             scores = scoring.score_sample(actions, next_states, state, truth)
             sampler = samplers.get(name)
-            if sampler is not None and hasattr(sampler, "prior"):
+            if getattr(sampler, "prior", None) is not None:  # latent models: safe interpolation
                 scores.update(scoring.interpolation_validity(
                     lambda z: sampler.decode(state, z), sampler.prior, state, truth, rng))
             per_state[name].append(scores)
@@ -135,9 +135,10 @@ def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, prog
 
 def summary_lines(result: dict, keys=("jsd", "sw", "fd", "validity", "coverage", "modes", "next_jsd")) -> list[str]:
     """A short plain-text table of one evaluation (rows x a few metrics)."""
-    head = f"{'row':<14}" + "".join(f"{k:>11}" for k in keys)
-    lines = [head]
+    widths = [max(10, len(k)) + 1 for k in keys]
+    lines = [f"{'row':<14}" + "".join(f"{k:>{w}}" for k, w in zip(keys, widths))]
     for name, scores in result["rows"].items():
-        cells = "".join(f"{'-' if scores.get(k) is None else format(scores[k], '.4f'):>11}" for k in keys)
+        cells = "".join(f"{'-' if scores.get(k) is None else format(scores[k], '.4f'):>{w}}"
+                        for k, w in zip(keys, widths))
         lines.append(f"{name:<14}{cells}")
     return lines

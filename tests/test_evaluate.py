@@ -95,3 +95,22 @@ def test_eval_json_round_trip_and_errors(ball, tmp_path):
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(NdivError, match="not an ndiv evaluation"):
         evaluate.read_eval(tmp_path / "bad.json")
+
+
+def test_resimulation_adds_outcome_scores_and_a_small_error_for_a_faithful_model(ball, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("resimulate", Path(__file__).parents[1] / "scripts" / "resimulate.py")
+    resimulate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(resimulate)
+    _, truth, train = ball
+    result, samples = evaluate.evaluate(truth, train, {"perfect": RegionSampler(truth)}, {"method": "perfect"}, seed=2)
+    path = evaluate.write_eval(tmp_path / "eval.json", result, samples)
+    rows = resimulate.resimulate_eval(path, max_actions=500)
+    assert rows["oracle"]["outcome_validity"] == 1.0 and rows["perfect"]["outcome_validity"] == 1.0
+    assert rows["uniform"]["outcome_validity"] < 0.5
+    # the nearest-truth "forward model" is off by about one neighbour spacing of the truth's spread
+    assert rows["perfect"]["resim_error"] < 0.2
+    assert rows["uniform"]["resim_jsd"] > 3 * rows["oracle"]["resim_jsd"]
+    assert evaluate.read_eval(path)["resimulated"]["max_actions"] == 500
