@@ -112,3 +112,15 @@ def test_pickled_reader_carries_no_open_handle(ball_dir):
     clone = pickle.loads(pickle.dumps(reader))
     assert clone._handle is None
     np.testing.assert_array_equal(clone.batch([5])["next_image"], before)
+
+
+def test_a_new_process_opens_its_own_handle(ball_dir, monkeypatch):
+    """The handle is keyed by pid: a forked worker never reads through its parent's (pytorch#11887)."""
+    import ndiv_data.loaders.core as core
+
+    reader = RowReader(ball_dir / "sparse.h5")
+    first = reader._image_dataset().file
+    assert reader._image_dataset().file is first  # same process: reused
+    real_pid = core.os.getpid()
+    monkeypatch.setattr(core.os, "getpid", lambda: real_pid + 1)
+    assert reader._image_dataset().file is not first

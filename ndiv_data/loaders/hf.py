@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
 from ndiv_data.io.writer import file_sha256
 from ndiv_data.loaders.core import RowReader, make_options
@@ -52,6 +53,12 @@ def hf_dataset(path, cache_dir=None, keep_in_memory: bool = False, **options):
     reader = RowReader(path, make_options(**options))  # checks the file before datasets caches anything
     features = Features({name: _feature(shape, dtype) for name, (shape, dtype) in reader.signature().items()})
     kwargs = {"path": str(reader.path), "options": dict(vars(reader.options)), "digest": file_sha256(reader.path)}
-    return Dataset.from_generator(
-        _examples, features=features, gen_kwargs=kwargs, cache_dir=cache_dir, keep_in_memory=keep_in_memory
-    )
+    try:
+        return Dataset.from_generator(
+            _examples, features=features, gen_kwargs=kwargs, cache_dir=cache_dir, keep_in_memory=keep_in_memory
+        )
+    except Exception as exc:  # datasets wraps a failure of the generator in DatasetGenerationError
+        cause = exc.__cause__ or exc.__context__
+        if isinstance(cause, DatasetError):
+            raise cause from None
+        raise
