@@ -119,8 +119,11 @@ def test_a_new_process_opens_its_own_handle(ball_dir, monkeypatch):
     import ndiv_data.loaders.core as core
 
     reader = RowReader(ball_dir / "sparse.h5")
-    first = reader._image_dataset().file
-    assert reader._image_dataset().file is first  # same process: reused
+    reader._image_dataset()
+    first = reader._handle
+    reader._image_dataset()
+    assert reader._handle is first  # same process: reused
     real_pid = core.os.getpid()
     monkeypatch.setattr(core.os, "getpid", lambda: real_pid + 1)
-    assert reader._image_dataset().file is not first
+    reader._image_dataset()
+    assert reader._handle is not first and reader._pid == real_pid + 1
