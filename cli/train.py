@@ -1,0 +1,70 @@
+"""ndiv-train: fit the state autoencoder, the ndiv cGAN (or a baseline) and the forward dynamics; sample."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from ndiv_cli.common import console, new_app, run
+
+app = new_app("Train ndiv models on a sparse.h5 dataset and sample actions from trained runs.")
+
+
+@app.command()
+def fit(
+    data: Optional[Path] = typer.Option(None, help="Training file (default: the one data/*/sparse.h5)."),
+    method: Optional[str] = typer.Option(None, help="ndiv | gan | vae (default: ndiv, or the config file's)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (default: runs/TASK-METHOD-sSEED)."),
+    config: Optional[Path] = typer.Option(None, help="A .json or .toml file of config fields."),
+    seed: Optional[int] = typer.Option(None, help="Seed of initialisation, batches and latents."),
+    steps: Optional[int] = typer.Option(None, help="Stage-2 steps (generative model and dynamics)."),
+    ae_steps: Optional[int] = typer.Option(None, help="Stage-1 steps (state autoencoder)."),
+    device: Optional[str] = typer.Option(None, help="cpu or cuda."),
+    set_: List[str] = typer.Option([], "--set", help="Any config field, NAME=VALUE (repeatable)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last checkpoint."),
+    nproc: int = typer.Option(1, help="Local DDP processes (gloo on cpu, nccl on cuda)."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Train a run; checkpoints, config.json and metrics.csv go to the run folder."""
+    from ndiv_train.config import load_config_file, parse_assignments
+    from ndiv_train.fit import fit as train
+    from ndiv_train.runs import plan_run
+
+    values = load_config_file(config) if config else {}
+    options = {"method": method, "seed": seed, "steps": steps, "ae_steps": ae_steps, "device": device}
+    values |= {k: v for k, v in options.items() if v is not None} | parse_assignments(set_)
+    plan = plan_run(data, out, resume, values, source=str(config) if config else "options")
+    console.print(f"{'resuming' if resume else 'training'} {plan.cfg.method} on {plan.data_path} -> {plan.run_dir}")
+    result = train(plan, nproc=nproc, progress=not quiet)
+    if result.steps == 0:
+        console.print(f"{plan.run_dir} had already finished its {plan.cfg.total_steps} steps (raise --steps to go on)")
+    console.print(f"done: {result.steps} steps in {result.seconds:.1f} s; run in {plan.run_dir} "
+                  f"(last checkpoint {result.checkpoint})")
+
+
+@app.command()
+def sample(
+    run_dir: Path = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`."),
+    out: Path = typer.Option(Path("samples.h5"), help="The samples file to write."),
+    n: int = typer.Option(10_000, help="Samples per state."),
+    data: Optional[Path] = typer.Option(None, help="File whose states to use (default: the run's training file)."),
+    states: Optional[str] = typer.Option(None, help="Rows of that file's states table, e.g. 0,2,5 or 0-3."),
+    seed: int = typer.Option(0, help="Seed of the latents."),
+    images: bool = typer.Option(False, "--images", help="Also write predicted next images (conv runs)."),
+    device: str = typer.Option("cpu", help="cpu or cuda."),
+) -> None:
+    """Sample actions (physical units) and predicted next states per state into an HDF5 file."""
+    from ndiv_train.samples_file import sample_to_file
+
+    path = sample_to_file(run_dir, out, n, data=data, states=states, seed=seed, images=images, device=device)
+    console.print(f"wrote {path}")
+
+
+def main() -> None:
+    sys.exit(run(app, "ndiv-train"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""The training configuration: one flat dataclass, saved with every run as config.json.
+
+Every field can be set from a JSON or TOML file (`--config FILE`) or on the command line
+(`--set name=value`); an unknown name or a wrong type is a one-line NdivError, never a silent default.
+The defaults are the ones measured in benchmarks/train_ball_sweep.py (see docs/training.md).
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from ndiv_data.errors import NdivError
+
+METHODS = ("ndiv", "gan", "vae")
+STATE_ENCODERS = ("conv", "mlp")
+
+
+@dataclass
+class TrainConfig:
+    method: str = "ndiv"  # ndiv | gan (ndiv without the ndiv term) | vae (conditional VAE)
+    seed: int = 0
+    device: str = "cpu"
+    # stage 1: state autoencoder; stage 2: generative model and forward dynamics, jointly
+    ae_steps: int = 300
+    steps: int = 3000
+    state_encoder: str = "conv"  # conv: the state image; mlp: the low-dimensional state vector
+    feature_dim: int = 16
+    latent_dim: int = 4
+    hidden: int = 128
+    ae_batch: int = 32
+    states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
+    samples_per_state: int = 32  # N latents (and N real actions) per state and step
+    lr_ae: float = 1e-3
+    lr_g: float = 2e-4
+    lr_d: float = 2e-4
+    lr_f: float = 1e-3
+    beta1: float = 0.5  # Adam betas of G, D and the cVAE; beta1 decides collapse or not (docs/training.md)
+    beta2: float = 0.999
+    ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss
+    ndiv_alpha: float = 0.8
+    kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
+    checkpoint_every: int = 500
+    keep_checkpoints: int = 3
+    log_every: int = 25
+
+    @property
+    def total_steps(self) -> int:
+        return self.ae_steps + self.steps
+
+    def check(self) -> "TrainConfig":
+        if self.method not in METHODS:
+            raise NdivError(f"unknown method {self.method!r} (choose one of {', '.join(METHODS)})")
+        if self.state_encoder not in STATE_ENCODERS:
+            raise NdivError(f"unknown state_encoder {self.state_encoder!r} (choose one of {', '.join(STATE_ENCODERS)})")
+        if self.device != "cpu" and not self.device.startswith("cuda"):
+            raise NdivError(f"unknown device {self.device!r} (use cpu or cuda)")
+        positive = ("feature_dim", "latent_dim", "hidden", "ae_batch", "states_per_step", "checkpoint_every",
+                    "keep_checkpoints", "log_every", "lr_ae", "lr_g", "lr_d", "lr_f")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
+        for name in ("ae_steps", "steps", "seed", "ndiv_lambda", "kl_weight"):
+            if getattr(self, name) < 0:
+                raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
+        if self.samples_per_state < 2:
+            raise NdivError(f"samples_per_state must be at least 2 (the ndiv loss compares pairs), got {self.samples_per_state}")
+        if not (0 <= self.beta1 < 1 and 0 <= self.beta2 < 1):
+            raise NdivError(f"Adam betas must lie in [0, 1), got beta1={self.beta1}, beta2={self.beta2}")
+        if self.steps + self.ae_steps == 0:
+            raise NdivError("nothing to train: steps and ae_steps are both 0")
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+
+
+def _coerce(name: str, value, source: str):
+    kind = type(getattr(TrainConfig, name))
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, str) and kind is not str:
+        try:
+            return kind(json.loads(value)) if kind is not bool else value.lower() in ("1", "true", "yes")
+        except (json.JSONDecodeError, ValueError, TypeError):
+            pass
+    if type(value) is not kind:
+        raise NdivError(f"{source}: {name} must be a {kind.__name__}, got {value!r}")
+    return value
+
+
+def _unknown(name: str, source: str) -> NdivError:
+    close = difflib.get_close_matches(name, FIELDS, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return NdivError(f"{source}: unknown config field {name!r}{hint}")
+
+
+def apply_overrides(cfg: TrainConfig, values: dict, source: str) -> TrainConfig:
+    """A copy of `cfg` with `values` set; unknown names and wrong types raise one-line NdivErrors."""
+    changes = {}
+    for name, value in values.items():
+        if name not in FIELDS:
+            raise _unknown(name, source)
+        changes[name] = _coerce(name, value, source)
+    return dataclasses.replace(cfg, **changes)
+
+
+def parse_assignments(items: list[str]) -> dict:
+    """['lr_g=1e-4', 'method=gan'] -> {'lr_g': '1e-4', 'method': 'gan'} (typed later by apply_overrides)."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise NdivError(f"--set expects NAME=VALUE, got {item!r}")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def load_config_file(path) -> dict:
+    """Field values from a .json or .toml file (a flat table; a [train] table is accepted too)."""
+    path = Path(path)
+    if not path.is_file():
+        raise NdivError(f"no such config file: {path}")
+    try:
+        if path.suffix == ".toml":
+            body = tomllib.loads(path.read_text())
+        elif path.suffix == ".json":
+            body = json.loads(path.read_text())
+        else:
+            raise NdivError(f"config file {path} must end in .json or .toml")
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise NdivError(f"config file {path} does not parse ({str(exc).splitlines()[0]})") from None
+    if isinstance(body, dict) and isinstance(body.get("train"), dict) and len(body) == 1:
+        body = body["train"]
+    if not isinstance(body, dict):
+        raise NdivError(f"config file {path} must hold a table of field = value")
+    return body
+
+
+def save_config(cfg: TrainConfig, path: Path) -> None:
+    path.write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+
+
+def config_from_dict(values: dict, source: str) -> TrainConfig:
+    return apply_overrides(TrainConfig(), values, source).check()

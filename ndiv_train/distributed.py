@@ -1,0 +1,118 @@
+"""DistributedDataParallel plumbing: `--nproc N` spawns N local processes, torchrun is detected.
+
+gloo on the CPU, nccl on CUDA (one GPU per rank). Every rank draws its own batches (its generator
+is seeded with seed and rank); DDP averages the gradients; only rank 0 writes files and prints.
+"""
+from __future__ import annotations
+
+import os
+import socket
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+
+from ndiv_data.errors import NdivError
+
+
+@dataclass(frozen=True)
+class Context:
+    rank: int = 0
+    world: int = 1
+    device: str = "cpu"
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+
+def launched_by_torchrun() -> bool:
+    return int(os.environ.get("WORLD_SIZE", "1")) > 1 and "RANK" in os.environ
+
+
+def rank_device(device: str, local_rank: int) -> str:
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise NdivError("--device cuda was asked for, but torch sees no GPU here (use --device cpu)")
+        return f"cuda:{local_rank % torch.cuda.device_count()}" if device == "cuda" else device
+    return device
+
+
+def init(rank: int, world: int, device: str, local_rank: int | None = None) -> Context:
+    """Join the process group (MASTER_ADDR/PORT from the environment) and pick this rank's device."""
+    dev = rank_device(device, rank if local_rank is None else local_rank)
+    if world > 1 and not dist.is_initialized():
+        backend = "nccl" if dev.startswith("cuda") else "gloo"
+        if dev.startswith("cuda"):
+            torch.cuda.set_device(dev)
+        dist.init_process_group(backend, rank=rank, world_size=world)
+    return Context(rank, world, dev)
+
+
+def init_from_env(device: str) -> Context:
+    return init(int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"]), device, int(os.environ.get("LOCAL_RANK", 0)))
+
+
+def wrap(net, ctx: Context):
+    """DDP around a network with parameters (single-process runs get the network itself)."""
+    if ctx.world == 1:
+        return net
+    ids = [torch.device(ctx.device).index] if ctx.device.startswith("cuda") else None
+    return DistributedDataParallel(net, device_ids=ids)
+
+
+def all_ok(ok: bool, ctx: Context) -> bool:
+    """True only when every rank is ok (so a NaN on one rank stops all of them together)."""
+    if ctx.world == 1:
+        return ok
+    flag = torch.tensor([1 if ok else 0], device=ctx.device if ctx.device.startswith("cuda") else "cpu")
+    dist.all_reduce(flag, op=dist.ReduceOp.MIN)
+    return bool(flag.item())
+
+
+def gather(obj, ctx: Context) -> list:
+    if ctx.world == 1:
+        return [obj]
+    out = [None] * ctx.world
+    dist.all_gather_object(out, obj)
+    return out
+
+
+def broadcast(obj, ctx: Context):
+    """rank 0's `obj` on every rank."""
+    if ctx.world == 1:
+        return obj
+    box = [obj]
+    dist.broadcast_object_list(box, src=0)
+    return box[0]
+
+
+def barrier(ctx: Context) -> None:
+    if ctx.world > 1:
+        dist.barrier()
+
+
+def shutdown() -> None:
+    if dist.is_initialized():
+        dist.destroy_process_group()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def spawn(fn, nproc: int, args: tuple) -> None:
+    """Run fn(rank, nproc, *args) in nproc local processes; a child's NdivError comes back as one line."""
+    os.environ.setdefault("MASTER_ADDR", "127.0.0.1")
+    os.environ["MASTER_PORT"] = str(free_port())
+    try:
+        torch.multiprocessing.spawn(fn, args=(nproc, *args), nprocs=nproc, join=True)
+    except torch.multiprocessing.ProcessRaisedException as exc:
+        lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
+        last = lines[-1] if lines else "a training process failed"
+        raise NdivError(last.split("NdivError: ", 1)[-1]) from None
+    except torch.multiprocessing.ProcessExitedException as exc:
+        raise NdivError(f"a training process died ({exc})") from None

@@ -1,0 +1,137 @@
+"""The training loop, top to bottom. Stage 1 trains the state autoencoder; its encoder is then
+frozen and the features of every state and next state are cached; stage 2 trains the generative
+model (ndiv / gan: one D then one G update per step; vae: one cVAE update) and the forward dynamics
+F jointly, F on the same real rows the step drew. docs/training.md gives the reasons.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from ndiv_data.errors import NdivError
+from ndiv_train import distributed as ddp
+from ndiv_train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
+from ndiv_train.data import TrainingData
+from ndiv_train.models import Sizes, build_models
+from ndiv_train.runlog import CsvLog, format_losses, progress_bar
+from ndiv_train.runs import RunPlan, write_run_files
+from ndiv_train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
+
+
+@dataclass(frozen=True)
+class FitResult:
+    run_dir: Path
+    steps: int
+    seconds: float
+    last_losses: dict
+    checkpoint: Path | None
+
+
+def make_optimizers(cfg, nets) -> dict:
+    gan_betas = (cfg.beta1, cfg.beta2)
+    gen_params = list(nets["gen"].parameters()) + (list(nets["post"].parameters()) if "post" in nets else [])
+    opts = {
+        "ae": torch.optim.Adam(nets["ae"].parameters(), lr=cfg.lr_ae),
+        "gen": torch.optim.Adam(gen_params, lr=cfg.lr_g, betas=gan_betas),
+        "dyn": torch.optim.Adam(nets["dyn"].parameters(), lr=cfg.lr_f),
+    }
+    if "disc" in nets:
+        opts["disc"] = torch.optim.Adam(nets["disc"].parameters(), lr=cfg.lr_d, betas=gan_betas)
+    return opts
+
+
+def payload(cfg, data, nets, opts, rng_states, elapsed: float) -> dict:
+    return state_of(nets, opts) | {
+        "config": cfg.to_dict(),
+        "rng": rng_states,
+        "elapsed_s": elapsed,
+        "state_mean": data.state_norm.mean.cpu(),
+        "state_std": data.state_norm.std.cpu(),
+    }
+
+
+def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
+    cfg = plan.cfg
+    data = TrainingData(plan.data_path, ctx.device)
+    sizes = Sizes(data.info.action_dim, data.info.state_dim, data.info.image_size)
+    nets = build_models(cfg, sizes).to(ctx.device)
+    opts = make_optimizers(cfg, nets)
+    gen = torch.Generator().manual_seed(cfg.seed * 7919 + ctx.rank)  # this rank's batches and latents
+    start, elapsed, last = 0, 0.0, latest_checkpoint(plan.run_dir) if plan.resume else None
+    if last is not None:
+        saved = load_checkpoint(last, ctx.device)
+        restore(saved, nets, opts)
+        if len(saved["rng"]) != ctx.world:
+            raise NdivError(f"{last} was written by {len(saved['rng'])} processes; resume it with --nproc {len(saved['rng'])}")
+        gen.set_state(saved["rng"][ctx.rank])
+        start, elapsed = int(saved["step"]), float(saved["elapsed_s"])
+    trained = {name: ddp.wrap(net, ctx) for name, net in nets.items()}
+    log = CsvLog(plan.run_dir / "metrics.csv", start if plan.resume else None) if ctx.is_main else None
+    feats, losses, t0 = None, {}, time.perf_counter() - elapsed
+    with progress_bar(progress and ctx.is_main) as bar:
+        task = bar.add_task("train", total=cfg.total_steps, completed=start, losses="")
+        for step in range(start, cfg.total_steps):
+            if step < cfg.ae_steps:
+                stage, out = "ae", ae_step(cfg, data, trained, opts, gen)
+            else:
+                if feats is None:  # stage boundary, or a resume inside stage 2: same encoder, same features
+                    feats = cache_features(cfg, data, unwrap(nets["ae"]))
+                stage = cfg.method
+                step_fn = vae_step if cfg.method == "vae" else gan_step
+                out = step_fn(cfg, data, feats, trained, opts, gen)
+                out |= dynamics_step(cfg, data, feats, trained, opts, out.pop("rows"))
+            losses = {k: float(v) for k, v in out.items()}
+            finite = all(torch.isfinite(torch.tensor(v)) for v in losses.values())
+            if not ddp.all_ok(finite, ctx):
+                good = latest_checkpoint(plan.run_dir)
+                bad = ", ".join(f"{k}={v}" for k, v in losses.items()) or "on another rank"
+                kept = f"the last good checkpoint is {good}" if good else "no checkpoint was written yet"
+                raise NdivError(f"training stopped at step {step + 1}: a loss is not finite ({bad}); {kept}")
+            done = step + 1
+            if ctx.is_main:
+                bar.update(task, completed=done, description=stage, losses=format_losses(losses))
+                if done % cfg.log_every == 0 or done == cfg.total_steps or done == cfg.ae_steps:
+                    log.write(done, stage, time.perf_counter() - t0, losses)
+            if done % cfg.checkpoint_every == 0 or done == cfg.total_steps:
+                rng = ddp.gather(gen.get_state(), ctx)
+                if ctx.is_main:
+                    save_checkpoint(plan.run_dir, done, payload(cfg, data, nets, opts, rng, time.perf_counter() - t0),
+                                    cfg.keep_checkpoints)
+    if log:
+        log.close()
+    return FitResult(plan.run_dir, cfg.total_steps - start, time.perf_counter() - t0 - elapsed, losses,
+                     latest_checkpoint(plan.run_dir))
+
+
+def _worker(rank: int, world: int, plan: RunPlan, progress: bool) -> None:
+    ctx = ddp.init(rank, world, plan.cfg.device)
+    try:
+        train(plan, ctx, progress)
+    finally:
+        ddp.shutdown()
+
+
+def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
+    """Train the plan's run: in this process, in `nproc` spawned DDP processes, or as one torchrun rank."""
+    if nproc < 1:
+        raise NdivError(f"--nproc must be at least 1, got {nproc}")
+    if ddp.launched_by_torchrun():
+        ctx = ddp.init_from_env(plan.cfg.device)  # a rendezvous: every rank planned before rank 0 writes
+        try:
+            plan = ddp.broadcast(plan, ctx)
+            if ctx.is_main:
+                write_run_files(plan)
+            ddp.barrier(ctx)
+            return train(plan, ctx, progress)
+        finally:
+            ddp.shutdown()
+    ddp.rank_device(plan.cfg.device, 0)  # a missing GPU is a clear error here, not in a child process
+    write_run_files(plan)
+    if nproc == 1:
+        return train(plan, ddp.Context(0, 1, ddp.rank_device(plan.cfg.device, 0)), progress)
+    t0 = time.perf_counter()
+    ddp.spawn(_worker, nproc, (plan, progress))
+    return FitResult(plan.run_dir, plan.cfg.total_steps, time.perf_counter() - t0, {}, latest_checkpoint(plan.run_dir))

@@ -1,0 +1,66 @@
+"""The losses of the seed (Liu et al., CVPR 2019), written exactly; unit-tested in tests/test_losses.py."""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def pairwise_distance(x: torch.Tensor) -> torch.Tensor:
+    """Euclidean distances (..., N, N) between the rows of x (..., N, d).
+
+    sqrt has an infinite derivative at 0 (the diagonal, identical samples); there the distance is
+    set to 0 with a zero gradient, so identical samples never produce NaN.
+    """
+    squared = (x.unsqueeze(-2) - x.unsqueeze(-3)).pow(2).sum(-1)
+    positive = squared > 0
+    return torch.where(positive, torch.sqrt(torch.where(positive, squared, torch.ones_like(squared))), 0.0)
+
+
+def row_normalized(d: torch.Tensor) -> torch.Tensor:
+    """Each row divided by its own row sum, the sum DETACHED (a constant in back-prop); all-zero rows stay 0."""
+    norm = d.sum(-1, keepdim=True).detach()
+    return d / norm.clamp_min(torch.finfo(d.dtype).tiny)
+
+
+def ndiv_loss(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Tensor:
+    """Normalized diversification: mean over i != j of relu(alpha * Dz_ij - Da_ij).
+
+    z (..., N, dz) latents and a (..., N, da) generated actions of ONE state per leading index;
+    the loss is averaged over the N^2 - N off-diagonal pairs and over the leading (state) dims.
+    """
+    n = z.shape[-2]
+    if n < 2 or a.shape[-2] != n:
+        raise ValueError(f"ndiv_loss needs N >= 2 matching samples, got z {tuple(z.shape)} and a {tuple(a.shape)}")
+    dz = row_normalized(pairwise_distance(z))
+    da = row_normalized(pairwise_distance(a))
+    off_diagonal = ~torch.eye(n, dtype=torch.bool, device=z.device)
+    hinge = F.relu(alpha * dz - da) * off_diagonal
+    return hinge.sum((-2, -1)).div(n * n - n).mean()
+
+
+def d_hinge_loss(real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
+    """E[relu(1 - D(real|s))] + E[relu(1 + D(G(s,z)|s))] (seed eq. 4)."""
+    return F.relu(1.0 - real_scores).mean() + F.relu(1.0 + fake_scores).mean()
+
+
+def g_hinge_loss(fake_scores: torch.Tensor) -> torch.Tensor:
+    """-E[D(G(s,z)|s)] (seed eq. 5, without the ndiv term the trainer adds with weight lambda)."""
+    return -fake_scores.mean()
+
+
+def l2_loss(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean squared error (reconstruction of the autoencoder, forward dynamics)."""
+    return (prediction - target).pow(2).mean()
+
+
+def kl_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu, exp(logvar)) || N(0, I)), summed over latent dims, averaged over samples."""
+    return (-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
+
+
+def vae_loss(recon: torch.Tensor, target: torch.Tensor, mu: torch.Tensor, logvar: torch.Tensor,
+             kl_weight: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(total, reconstruction, kl): squared error summed over action dims, averaged over samples."""
+    rec = (recon - target).pow(2).sum(-1).mean()
+    kl = kl_standard_normal(mu, logvar)
+    return rec + kl_weight * kl, rec, kl

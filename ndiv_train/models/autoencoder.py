@@ -1,0 +1,78 @@
+"""State autoencoders: the encoder gives the state feature that conditions G, D, F and the cVAE.
+
+Conv path for image states (uint8 HxWx3, any size >= 16), MLP path for low-dimensional state
+vectors (standardised by the trainer). Both expose encode(x) -> (B, feature_dim) and decode(f).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+GRID = 4  # the encoder pools to GRID x GRID before its linear layer, whatever the image size
+
+
+def images_to_tensor(images, device=None) -> torch.Tensor:
+    """uint8 (B, H, W, 3) array or tensor -> float (B, 3, H, W) in [-1, 1]."""
+    x = torch.as_tensor(images, device=device)
+    return x.permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
+
+
+def tensor_to_images(x: torch.Tensor):
+    """float (B, 3, H, W) in [-1, 1] -> uint8 numpy (B, H, W, 3)."""
+    return x.clamp(-1, 1).add(1).mul(127.5).round().to(torch.uint8).permute(0, 2, 3, 1).cpu().numpy()
+
+
+class ConvAutoencoder(nn.Module):
+    def __init__(self, image_size: int, feature_dim: int, width: int = 16):
+        super().__init__()
+        self.image_size = image_size
+        downs = max(1, int(math.log2(image_size // GRID)))
+        layers, channels = [], 3
+        for k in range(downs):
+            out = min(width * 2**k, 64)
+            layers += [nn.Conv2d(channels, out, 4, stride=2, padding=1), nn.LeakyReLU(0.2)]
+            channels = out
+        self.encoder_conv = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(GRID))
+        self.encoder_fc = nn.Linear(channels * GRID * GRID, feature_dim)
+        self.decoder_fc = nn.Sequential(nn.Linear(feature_dim, channels * GRID * GRID), nn.LeakyReLU(0.2))
+        ups = []
+        for k in reversed(range(downs)):
+            out = 3 if k == 0 else min(width * 2 ** (k - 1), 64)
+            ups.append(nn.ConvTranspose2d(channels, out, 4, stride=2, padding=1))
+            if k:
+                ups.append(nn.LeakyReLU(0.2))
+            channels = out
+        self.decoder_conv = nn.Sequential(*ups)
+        self._channels = self.encoder_fc.in_features // (GRID * GRID)
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encoder_fc(self.encoder_conv(x).flatten(1))
+
+    def decode(self, f: torch.Tensor) -> torch.Tensor:
+        h = self.decoder_fc(f).view(len(f), self._channels, GRID, GRID)
+        x = self.decoder_conv(h)
+        if x.shape[-1] != self.image_size:  # sizes that are not GRID * 2^k
+            x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
+        return torch.tanh(x)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.decode(self.encode(x))
+
+
+class MlpAutoencoder(nn.Module):
+    def __init__(self, state_dim: int, feature_dim: int, hidden: int = 128):
+        super().__init__()
+        self.encoder = nn.Sequential(nn.Linear(state_dim, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, feature_dim))
+        self.decoder = nn.Sequential(nn.Linear(feature_dim, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, state_dim))
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encoder(x)
+
+    def decode(self, f: torch.Tensor) -> torch.Tensor:
+        return self.decoder(f)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.decode(self.encode(x))

@@ -1,0 +1,92 @@
+"""Where a run's data comes from and where it goes: default folders, new runs, resumed runs.
+
+A run folder holds config.json (the full TrainConfig), run.json (data file, task, versions),
+metrics.csv and checkpoints/. A new run never overwrites an existing one; --resume continues it.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from ndiv_data.errors import NdivError
+from ndiv_train.checkpoint import latest_checkpoint
+from ndiv_train.config import TrainConfig, apply_overrides, config_from_dict, save_config
+from ndiv_train.data import find_default_data, open_training_file
+
+DEFAULT_RUNS_ROOT = Path("runs")
+# what may change when a run is resumed: its length and where/how often it reports, nothing it learns from
+RESUMABLE = {"steps", "device", "checkpoint_every", "log_every", "keep_checkpoints"}
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    cfg: TrainConfig
+    data_path: Path
+    run_dir: Path
+    resume: bool
+
+
+def default_run_dir(task: str, method: str, seed: int, root: Path = DEFAULT_RUNS_ROOT) -> Path:
+    """runs/TASK-METHOD-sSEED, with -2, -3, ... appended when that name is taken."""
+    base = root / f"{task}-{method}-s{seed}"
+    candidate, k = base, 2
+    while candidate.exists():
+        candidate, k = base.with_name(f"{base.name}-{k}"), k + 1
+    return candidate
+
+
+def read_run_json(run_dir: Path) -> dict:
+    path = Path(run_dir) / "run.json"
+    if not path.is_file():
+        raise NdivError(f"{run_dir} is not a training run (it has no run.json)")
+    return json.loads(path.read_text())
+
+
+def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, source: str = "options") -> RunPlan:
+    """The config, data file and run folder of `ndiv-train fit`; one-line NdivErrors for bad input."""
+    if resume:
+        if out is None:
+            raise NdivError("--resume needs --out RUN_DIR, the run to continue")
+        if not (Path(out) / "config.json").is_file():
+            raise NdivError(f"{out} holds no run to resume (no config.json): drop --resume to start one")
+        saved = config_from_dict(json.loads((Path(out) / "config.json").read_text()), f"{out}/config.json")
+        changed = sorted(k for k, v in apply_overrides(saved, values, source).to_dict().items()
+                         if v != getattr(saved, k))
+        frozen = [k for k in changed if k not in RESUMABLE]
+        if frozen:
+            raise NdivError(f"a resumed run keeps its config: {', '.join(frozen)} cannot change (start a new run instead)")
+        cfg = apply_overrides(saved, values, source).check()
+        data_path = Path(data) if data else Path(read_run_json(out)["data"])
+        open_training_file(data_path)
+        return RunPlan(cfg, data_path, Path(out), True)
+    cfg = config_from_dict(values, source)
+    data_path = Path(data) if data else find_default_data()
+    info = open_training_file(data_path)
+    run_dir = Path(out) if out else default_run_dir(info.task, cfg.method, cfg.seed)
+    if (run_dir / "config.json").exists() or latest_checkpoint(run_dir):
+        raise NdivError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another --out")
+    return RunPlan(cfg, data_path, run_dir, False)
+
+
+def write_run_files(plan: RunPlan) -> None:
+    """config.json and run.json of a new run (a resumed run keeps them, with the new config saved)."""
+    try:
+        plan.run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NdivError(f"cannot create run folder {plan.run_dir}: {exc.strerror}") from None
+    save_config(plan.cfg, plan.run_dir / "config.json")
+    if plan.resume:
+        return
+    info = open_training_file(plan.data_path)
+    body = {
+        "data": str(Path(plan.data_path).resolve()),
+        "task": info.task,
+        "method": plan.cfg.method,
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "torch": torch.__version__,
+    }
+    (plan.run_dir / "run.json").write_text(json.dumps(body, indent=2) + "\n")

@@ -1,0 +1,125 @@
+"""A trained run as a Python object, and `ndiv-train sample`'s file.
+
+    from ndiv_train.sample import load_run
+    run = load_run("runs/ball-ndiv-s0")            # latest checkpoint; load_run(dir, checkpoint=PATH)
+    a = run.sample_actions(states, images, n=1000)  # (M, n, A) float32, NORMALISED to [-1, 1]
+    phys = run.denormalize(a)                       # physical units (the file's action_low/high)
+    s1 = run.predict_next_state(states, images, a)  # (M, n, S) float32, physical units (state_layout)
+    z = run.draw_latents(M, n, rng)                 # run.latent_prior: 'uniform' U(0,1) or 'normal' N(0,I)
+    a = run.sample_actions(states, images, n, z=z)  # decode given latents (interpolation, etc.)
+
+`states` (M, S) float32 and `images` (M, H, W, 3) uint8 are rows of any ndiv file's states/state and
+states/image (`run.load_states(path, rows)` reads them), so held-out states of a dense file work too.
+Everything runs under torch.no_grad in eval mode; `rng` is a numpy Generator or an int seed.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ndiv_data.errors import NdivError
+from ndiv_data.io.reader import NdivDataset
+from ndiv_train.checkpoint import latest_checkpoint, load_checkpoint, restore
+from ndiv_train.config import config_from_dict
+from ndiv_train.data import Standardizer
+from ndiv_train.models import Sizes, ae_input, build_models, latent_prior
+from ndiv_train.models.autoencoder import tensor_to_images
+from ndiv_train.runs import read_run_json
+
+CHUNK = 65536  # rows per forward pass when sampling
+
+
+class TrainedRun:
+    def __init__(self, run_dir: Path, checkpoint: Path, device: str = "cpu"):
+        self.run_dir, self.checkpoint, self.device = Path(run_dir), Path(checkpoint), device
+        meta = read_run_json(run_dir)
+        saved = load_checkpoint(checkpoint, device)
+        self.config = config_from_dict(saved["config"], str(checkpoint))
+        self.method, self.step, self.data_path = self.config.method, int(saved["step"]), Path(meta["data"])
+        if not self.data_path.is_file():  # its sizes and action box are read from it
+            raise NdivError(f"the run's training file {self.data_path} is gone: restore it to use this run")
+        with NdivDataset(self.data_path) as ds:
+            self.info = ds.info
+        self.latent_dim, self.latent_prior = self.config.latent_dim, latent_prior(self.method)
+        sizes = Sizes(self.info.action_dim, self.info.state_dim, self.info.image_size)
+        self.nets = build_models(self.config, sizes).to(device).eval()
+        restore(saved, self.nets)
+        self.state_norm = Standardizer(saved["state_mean"].to(device), saved["state_std"].to(device))
+
+    # --- state features -----------------------------------------------------------------------
+    @torch.no_grad()
+    def features(self, states, images) -> torch.Tensor:
+        """(M, feature_dim) encoder features of M states (the conditioning of G, D and F)."""
+        states = torch.as_tensor(np.asarray(states, np.float32), device=self.device)
+        images = np.asarray(images, np.uint8)
+        if self.config.state_encoder == "conv" and images.shape[1:3] != (self.info.image_size,) * 2:
+            raise NdivError(f"state images are {images.shape[1]}x{images.shape[2]}, this run was trained on "
+                            f"{self.info.image_size}x{self.info.image_size}")
+        x = ae_input(self.config.state_encoder, torch.as_tensor(images, device=self.device), states, self.state_norm)
+        return self.nets["ae"].encode(x)
+
+    def draw_latents(self, m: int, n: int, rng=None) -> np.ndarray:
+        rng = np.random.default_rng(rng)
+        shape = (m, n, self.latent_dim)
+        return (rng.standard_normal(shape) if self.latent_prior == "normal" else rng.random(shape)).astype(np.float32)
+
+    # --- actions and outcomes -----------------------------------------------------------------
+    @torch.no_grad()
+    def sample_actions(self, states, images, n: int, z=None, rng=None) -> np.ndarray:
+        """(M, n, A) normalised actions; z (M, n, latent_dim) given or drawn from the prior with `rng`."""
+        feature = self.features(states, images)
+        z = self.draw_latents(len(feature), n, rng) if z is None else np.asarray(z, np.float32)
+        out = [self.nets["gen"](feature, torch.as_tensor(z[:, i:i + CHUNK], device=self.device)).cpu().numpy()
+               for i in range(0, z.shape[1], CHUNK)]
+        return np.concatenate(out, axis=1)
+
+    @torch.no_grad()
+    def _dynamics(self, states, images, actions):
+        feature = self.features(states, images)
+        actions = np.asarray(actions, np.float32)
+        for i in range(0, actions.shape[1], CHUNK):
+            yield self.nets["dyn"](feature, torch.as_tensor(actions[:, i:i + CHUNK], device=self.device))
+
+    def predict_next_state(self, states, images, actions) -> np.ndarray:
+        """(M, n, S) next states in physical units, through F, for normalised actions (M, n, A)."""
+        parts = [self.state_norm.inverse(s).cpu().numpy() for s, _ in self._dynamics(states, images, actions)]
+        return np.concatenate(parts, axis=1)
+
+    @torch.no_grad()
+    def predict_next_image(self, states, images, actions) -> np.ndarray:
+        """(M, n, H, W, 3) uint8 next images through F and the AE decoder (conv-encoder runs only)."""
+        if self.config.state_encoder != "conv":
+            raise NdivError(f"{self.run_dir} uses the mlp state encoder: it predicts no images")
+        parts = []
+        for _, f in self._dynamics(states, images, actions):
+            m, k = f.shape[:2]
+            parts.append(tensor_to_images(self.nets["ae"].decode(f.reshape(m * k, -1))).reshape(m, k, *images.shape[1:]))
+        return np.concatenate(parts, axis=1)
+
+    def denormalize(self, actions) -> np.ndarray:
+        low, high = self.info.action_low, self.info.action_high
+        return ((np.asarray(actions, np.float64) + 1.0) * 0.5 * (high - low) + low).astype(np.float32)
+
+    @staticmethod
+    def load_states(path, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(states, images, ids) of `rows` (default: all) of any ndiv file's states table."""
+        with NdivDataset(path) as ds:
+            states, images, ids = ds.array("states/state"), ds.array("states/image"), ds.array("states/id")
+        rows = np.arange(len(states)) if rows is None else np.asarray(rows, np.int64)
+        if rows.size == 0 or rows.min() < 0 or rows.max() >= len(states):
+            raise NdivError(f"--states must be rows 0..{len(states) - 1} of {path}, got {rows.tolist()}")
+        return states[rows], images[rows], ids[rows]
+
+
+def load_run(run_dir, checkpoint=None, device: str = "cpu") -> TrainedRun:
+    """The trained networks of a run folder, at its latest checkpoint (or `checkpoint`)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise NdivError(f"no such run folder: {run_dir}")
+    ckpt = Path(checkpoint) if checkpoint else latest_checkpoint(run_dir)
+    if ckpt is None or not ckpt.is_file():
+        raise NdivError(f"{run_dir} has no checkpoint yet (train it with `ndiv-train fit --out {run_dir}`)")
+    return TrainedRun(run_dir, ckpt, device)

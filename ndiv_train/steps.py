@@ -1,0 +1,97 @@
+"""One optimisation step of each kind; fit.py calls them in order. Each returns its losses (tensors)."""
+from __future__ import annotations
+
+import torch
+
+from ndiv_train import losses
+from ndiv_train.models import ae_input, draw_latents
+
+
+def unwrap(module):
+    """The plain module under a DistributedDataParallel wrapper (calls on it skip gradient sync)."""
+    return getattr(module, "module", module)
+
+
+def ae_step(cfg, data, nets, opts, gen) -> dict:
+    """Reconstruct a batch of state and next-state inputs (images or vectors), L2."""
+    n_states = len(data.states_state)
+    pick = torch.randint(0, n_states + data.num_rows, (cfg.ae_batch,), generator=gen).to(data.action.device)
+    from_states = pick < n_states
+    s_row, n_row = pick.clamp(max=n_states - 1), (pick - n_states).clamp(min=0)
+    images = torch.where(from_states[:, None, None, None], data.states_image[s_row], data.next_image[n_row])
+    vectors = torch.where(from_states[:, None], data.states_state[s_row], data.next_state[n_row])
+    x = ae_input(cfg.state_encoder, images, vectors, data.state_norm)
+    loss = losses.l2_loss(nets["ae"](x), x)
+    opts["ae"].zero_grad(set_to_none=True)
+    loss.backward()
+    opts["ae"].step()
+    return {"ae": loss.detach()}
+
+
+def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
+    """One D update then one G update on the same generated actions; ndiv adds lambda * ndiv_loss."""
+    k, state_rows = data.draw_states(cfg.states_per_step, gen)
+    rows = data.draw_rows(k, cfg.samples_per_state, gen)
+    feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
+    real = data.action[rows]  # (B, N, A)
+    z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device)
+    fake = nets["gen"](feature, z)
+    scores = nets["disc"](torch.cat([real, fake.detach()], dim=1), feature)
+    d_loss = losses.d_hinge_loss(scores[:, : real.shape[1]], scores[:, real.shape[1]:])
+    opts["disc"].zero_grad(set_to_none=True)
+    d_loss.backward()
+    opts["disc"].step()
+
+    g_adv = losses.g_hinge_loss(unwrap(nets["disc"])(fake, feature))
+    out = {"d": d_loss.detach(), "g": g_adv.detach()}
+    g_loss = g_adv
+    if cfg.method == "ndiv":
+        nd = losses.ndiv_loss(z, fake, cfg.ndiv_alpha)
+        g_loss = g_adv + cfg.ndiv_lambda * nd
+        out["ndiv"] = nd.detach()
+    opts["gen"].zero_grad(set_to_none=True)
+    g_loss.backward()
+    opts["gen"].step()
+    return out | {"rows": rows}
+
+
+def vae_step(cfg, data, feats, nets, opts, gen) -> dict:
+    """Encode real actions to q(z|a,s), decode a reparameterised z with the generator, rec + KL."""
+    k, state_rows = data.draw_states(cfg.states_per_step, gen)
+    rows = data.draw_rows(k, cfg.samples_per_state, gen)
+    feature = feats["state"][state_rows.to(feats["state"].device)]
+    real = data.action[rows]
+    mu, logvar = nets["post"](real, feature)
+    eps = torch.randn(mu.shape, generator=gen).to(mu.device)
+    recon = nets["gen"](feature, mu + eps * (0.5 * logvar).exp())
+    total, rec, kl = losses.vae_loss(recon, real, mu, logvar, cfg.kl_weight)
+    opts["gen"].zero_grad(set_to_none=True)
+    total.backward()
+    opts["gen"].step()
+    return {"rec": rec.detach(), "kl": kl.detach(), "rows": rows}
+
+
+def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
+    """F(state feature, real action) -> standardised next state and next-image feature, L2."""
+    rows = rows.reshape(-1)
+    feature = feats["state"][data.state_index[rows]]
+    pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows])
+    loss = losses.l2_loss(pred_state, data.state_norm.forward(data.next_state[rows]))
+    if pred_image_feature.shape[-1]:
+        loss = loss + losses.l2_loss(pred_image_feature, feats["next"][rows])
+    opts["dyn"].zero_grad(set_to_none=True)
+    loss.backward()
+    opts["dyn"].step()
+    return {"f": loss.detach()}
+
+
+@torch.no_grad()
+def cache_features(cfg, data, ae, chunk: int = 256) -> dict:
+    """State features of every state and of every training row's next state, with the trained encoder."""
+    def encode(images, vectors):
+        parts = [ae.encode(ae_input(cfg.state_encoder, images[i:i + chunk], vectors[i:i + chunk], data.state_norm))
+                 for i in range(0, len(images), chunk)]
+        return torch.cat(parts)
+
+    return {"state": encode(data.states_image, data.states_state),
+            "next": encode(data.next_image, data.next_state)}
