@@ -62,6 +62,45 @@ def sample(
     console.print(f"wrote {path}")
 
 
+@app.command()
+def evaluate(
+    run_dir: Path = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`."),
+    dense: Path = typer.Option(..., help="The dense.h5 ground truth (held-out states, hidden constraint)."),
+    out: Optional[Path] = typer.Option(None, help="eval.json to write (default: RUN/eval.json)."),
+    n: Optional[int] = typer.Option(None, help="Samples per state (default: half the dense rows per state)."),
+    sparse: Optional[Path] = typer.Option(None, help="Sparse file of the train references (default: the run's)."),
+) -> None:
+    """Score a run and the reference rows against the dense ground truth (specs/evaluation.md)."""
+    from contextlib import ExitStack
+
+    from ndiv_cli.common import progress_bar
+    from ndiv_train.evaluate import evaluate_run, summary_lines
+
+    out = out or run_dir / "eval.json"
+    with ExitStack() as stack:
+        def factory(total):  # the bar starts once the inputs are checked, so errors stay one line
+            bar = stack.enter_context(progress_bar())
+            task = bar.add_task("evaluate", total=total)
+            return lambda k: bar.advance(task, k)
+
+        result = evaluate_run(run_dir, dense, out, sparse=sparse, n=n, progress_factory=factory)
+    print("\n".join(summary_lines(result)))
+    console.print(f"wrote {out} ({result['runtime_s']} s)")
+
+
+@app.command()
+def report(
+    evals: List[Path] = typer.Argument(..., help="eval.json files or run folders holding one."),
+    out: Path = typer.Option(Path("report"), help="Folder for table1.{md,csv,json} and the figures."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Also draw Fig. 2 and Fig. 3 (PNG)."),
+) -> None:
+    """Table 1 (mean ± std over seeds) and Figures 2-3 from evaluations."""
+    from ndiv_train.report import write_report
+
+    for path in write_report(evals, out, figures=figures):
+        console.print(f"wrote {path}")
+
+
 def main() -> None:
     sys.exit(run(app, "ndiv-train"))
 
