@@ -1,0 +1,147 @@
+"""Reproduce Table 1 and Figures 2-3: generate, fit every task x method x seed, evaluate, re-simulate, report.
+
+    python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv x seeds 0-2
+    python scripts/reproduce.py --quick    # a few minutes: ball only, short fits, 2 seeds
+
+Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
+report, scripts/resimulate.py), run as a child process and logged with its wall time to
+OUT/reproduce.json. Finished steps are skipped when re-run, so an interrupted reproduction resumes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
+        "steps": None, "ae_steps": None, "resim_actions": 1000}
+QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
+         "steps": 400, "ae_steps": 50, "resim_actions": 500}
+
+
+def tool(name: str) -> str:
+    """A console script of this environment (beside the running Python), else from PATH."""
+    beside = Path(sys.executable).parent / name
+    found = str(beside) if beside.exists() else shutil.which(name)
+    if not found:
+        sys.exit(f"reproduce: error: {name} is not installed (run `make install` first)")
+    return found
+
+
+class Log:
+    """Runs commands, records each one's command line, wall time and exit code in reproduce.json."""
+
+    def __init__(self, out: Path, settings: dict):
+        self.path = out / "reproduce.json"
+        self.record = {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "settings": settings,
+                       "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                                   "python": platform.python_version()}, "steps": []}
+        self.lock = threading.Lock()  # fits run in threads and log concurrently
+
+    def run(self, label: str, argv: list[str], env=None) -> None:
+        start = time.perf_counter()
+        print(f"[{time.strftime('%H:%M:%S')}] {label}: {' '.join(argv)}", flush=True)
+        done = subprocess.run(argv, env=env, capture_output=True, text=True)
+        seconds = round(time.perf_counter() - start, 1)
+        with self.lock:
+            self.record["steps"].append({"label": label, "argv": argv, "seconds": seconds, "rc": done.returncode})
+            self.save()
+        if done.returncode != 0:
+            tail = "\n".join((done.stderr or done.stdout).strip().splitlines()[-5:])
+            raise SystemExit(f"reproduce: error: {label} failed (exit {done.returncode}):\n{tail}")
+        print(f"    done in {seconds} s", flush=True)
+
+    def save(self) -> None:
+        self.path.write_text(json.dumps(self.record, indent=1))
+
+
+def check_tasks(tasks: list[str]) -> None:
+    from ndiv_data.tasks import task_names
+
+    missing = [t for t in tasks if t not in task_names()]
+    if missing:
+        sys.exit(f"reproduce: error: task(s) {', '.join(missing)} not registered (known: {', '.join(task_names())}); "
+                 f"pass --tasks to choose")
+
+
+def generate(log: Log, out: Path, task: str, cfg: dict) -> Path:
+    folder = out / "data" / task
+    if not (folder / "dense.h5").exists():
+        log.run(f"generate {task}", [tool("ndiv-data"), "generate", task, "--n", "600", "--dense-n",
+                                     str(cfg["dense_n"]), "--out", str(folder)])
+    return folder
+
+
+def fit(log: Log, data: Path, run: Path, method: str, seed: int, cfg: dict, threads: int) -> None:
+    argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
+            "--out", str(run), "--quiet"]
+    argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []
+    argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
+    if (run / "config.json").exists():
+        argv.append("--resume")  # finishes an interrupted run; a finished one returns at once
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    log.run(f"fit {run.name}", argv, env)
+
+
+def evaluate(log: Log, data: Path, run: Path, cfg: dict) -> None:
+    done = run / "eval.json"
+    newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
+    if done.exists() and done.stat().st_mtime > newest and "resimulated" in json.loads(done.read_text()):
+        return  # evaluated and re-simulated after the last checkpoint
+    argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(data / "dense.h5"),
+            "--out", str(run / "eval.json")]
+    argv += ["--n", str(cfg["n_eval"])] if cfg["n_eval"] else []
+    log.run(f"evaluate {run.name}", argv)
+    log.run(f"resimulate {run.name}", [sys.executable, str(HERE / "resimulate.py"), str(run / "eval.json"),
+                                        "--max-actions", str(cfg["resim_actions"])])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, short fits, 2 seeds)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: reproduce/ or reproduce-quick/)")
+    parser.add_argument("--tasks", help="comma-separated tasks")
+    parser.add_argument("--methods", help="comma-separated methods")
+    parser.add_argument("--seeds", help="comma-separated seeds")
+    parser.add_argument("--steps", type=int, help="stage-2 steps per fit (default: the trainer's, or quick's)")
+    parser.add_argument("--ae-steps", type=int, help="stage-1 (autoencoder) steps per fit")
+    parser.add_argument("--dense-n", type=int, help="dense rows per held-out state (half truth, half oracle)")
+    parser.add_argument("--n-eval", type=int, help="samples per state and row (at most dense-n / 2)")
+    parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="fits in parallel")
+    args = parser.parse_args(argv)
+    cfg = dict(QUICK if args.quick else FULL)
+    for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval"):
+        if getattr(args, key) is not None:
+            cfg[key] = getattr(args, key)
+    out = args.out or Path("reproduce-quick" if args.quick else "reproduce")
+    out.mkdir(parents=True, exist_ok=True)
+    tasks, methods = cfg["tasks"].split(","), cfg["methods"].split(",")
+    seeds = [int(s) for s in str(cfg["seeds"]).split(",")]
+    check_tasks(tasks)
+    log = Log(out, {**cfg, "quick": args.quick, "jobs": args.jobs})
+    start = time.perf_counter()
+    folders = {task: generate(log, out, task, cfg) for task in tasks}
+    runs = [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in methods for s in seeds]
+    threads = max(1, (os.cpu_count() or 1) // args.jobs)
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        list(pool.map(lambda r: fit(log, folders[r[0]], r[1], r[2], r[3], cfg, threads), runs))
+    for task, run, _, _ in runs:
+        evaluate(log, folders[task], run, cfg)
+    log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], "--out", str(out / "report")])
+    log.record["total_seconds"] = round(time.perf_counter() - start, 1)
+    log.save()
+    print(f"reproduction finished in {log.record['total_seconds']} s: {out / 'report' / 'table1.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
