@@ -20,6 +20,10 @@ from ndiv_train.scoring import METRIC_BY_KEY, METRICS
 METHOD_ORDER = ("vae", "gan", "ndiv")
 TIE_FRACTION = 0.1
 SEED_KEYS = ("fd", "jsd", "next_fd", "next_jsd")  # the seed's Table 1 columns
+RESIM_KEYS = ("outcome_validity", "resim_error", "resim_fd", "resim_sw", "resim_jsd")
+GROUPS = (("As in the seed", SEED_KEYS),
+          ("Beyond the seed", tuple(m.key for m in METRICS if m.key not in SEED_KEYS + RESIM_KEYS)),
+          ("Re-simulation (scripts/resimulate.py)", RESIM_KEYS))
 CLAIM_KEYS = ("jsd", "sw", "coverage")  # ndiv must beat both baselines on these (issue 6)
 
 
@@ -106,16 +110,15 @@ def _columns(rows: dict, keys) -> list[str]:
 
 
 def markdown(table: dict, evals: list[dict]) -> str:
-    seed_keys = list(SEED_KEYS)
-    beyond = [m.key for m in METRICS if m.key not in SEED_KEYS]
     out = ["# Table 1", "", "Mean ± std (ddof 1) over seeds; cells with one seed show the mean only. "
            "Protocol: specs/evaluation.md. † = the metric cannot rank methods for this task (tie rule).", ""]
     for task, rows in table.items():
         ties = set(non_discriminative(rows))
         seeds = sorted({e["seed"] for e in evals if e["task"] == task})
-        out += [f"## {task}", "", f"seeds: {', '.join(map(str, seeds))}; n = "
-                f"{sorted({e['n'] for e in evals if e['task'] == task})} samples per state", ""]
-        for title, keys in (("As in the seed", seed_keys), ("Beyond the seed", beyond)):
+        sizes = sorted({e["n"] for e in evals if e["task"] == task})
+        out += [f"## {task}", "", f"seeds: {', '.join(map(str, seeds))}; n = {', '.join(map(str, sizes))} "
+                "samples per test state and row (`train`: the training actions themselves)", ""]
+        for title, keys in GROUPS:
             cols = _columns(rows, keys)
             if not cols:
                 continue

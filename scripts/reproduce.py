@@ -25,7 +25,7 @@ HERE = Path(__file__).resolve().parent
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
-         "steps": 400, "ae_steps": 50, "resim_actions": 500}
+         "steps": 1000, "ae_steps": 100, "resim_actions": 500}
 
 
 def tool(name: str) -> str:
@@ -108,7 +108,7 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, short fits, 2 seeds)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: reproduce/ or reproduce-quick/)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/reproduce or runs/reproduce-quick)")
     parser.add_argument("--tasks", help="comma-separated tasks")
     parser.add_argument("--methods", help="comma-separated methods")
     parser.add_argument("--seeds", help="comma-separated seeds")
@@ -122,7 +122,7 @@ def main(argv=None) -> int:
     for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
-    out = args.out or Path("reproduce-quick" if args.quick else "reproduce")
+    out = args.out or Path("runs") / ("reproduce-quick" if args.quick else "reproduce")  # runs/ is git-ignored
     out.mkdir(parents=True, exist_ok=True)
     tasks, methods = cfg["tasks"].split(","), cfg["methods"].split(",")
     seeds = [int(s) for s in str(cfg["seeds"]).split(",")]
