@@ -9,6 +9,7 @@ Every failure, at open or at any later read, is one DatasetError line.
 from __future__ import annotations
 
 import os
+import zlib
 from dataclasses import dataclass, fields as dataclass_fields
 from pathlib import Path
 
@@ -21,14 +22,17 @@ from ndiv_data.io.card import verify_card
 from ndiv_data.io.reader import NdivDataset
 from ndiv_data.io.validate import validate, verify_sidecar
 from ndiv_data.io.writer import array_sha256, sidecar_path
+from ndiv_data.loaders.chunks import direct_reader
 
 # What one sample holds. `state`/`state_image` are the state the action was applied to (the row's
 # entry of the states table), `next_state`/`next_image` the outcome, `row` the row in the file
 # (to look up e.g. constraint/component of a dense file).
 FIELDS = ("state", "state_image", "action", "next_state", "next_image", "state_index", "row")
 IMAGE_FIELDS = ("state_image", "next_image")
-# Chunk cache per open handle. Each image is its own chunk and shuffled access touches each chunk
-# once per epoch, so a cache only costs time; benchmarks/bench_loaders.py measures the choice.
+# h5py chunk cache per open handle. 0 (the default) reads the stored chunks directly (chunks.py,
+# the fastest for a pass over data not yet cached); a cache > 0 reads through h5py and pays off from
+# the second epoch only if it holds the decoded file (every worker holds its own; in_memory=True
+# shares one copy with forked workers instead). benchmarks/bench_loaders.py measures the choice.
 DEFAULT_CACHE_BYTES = 0
 VERIFY_LEVELS = ("none", "sha256", "deep")
 
@@ -119,15 +123,15 @@ class RowReader:
             raise DatasetError(f"{self.path} is corrupt ({_first_line(exc)})") from None
         if self.options.normalize_actions:
             self.action = (2.0 * (self.action - self._low) / self._span - 1.0).astype(np.float32)
-        self._handle = None
-        self._pid = None
+        self._handle = self._dset = self._read_image = self._pid = None
 
     def __len__(self) -> int:
         return len(self.rows)
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        state["_handle"], state["_pid"] = None, None  # never carry an open HDF5 handle into another process
+        # Never carry an open HDF5 handle into another process.
+        state.update(_handle=None, _pid=None, _dset=None, _read_image=None)
         return state
 
     def _image_dataset(self) -> h5py.Dataset:
@@ -139,7 +143,11 @@ class RowReader:
             except OSError as exc:
                 raise DatasetError(f"{self.path} cannot be reopened ({_first_line(exc)})") from None
             self._pid = os.getpid()
-        return self._handle["next_image"]
+            self._dset = self._handle["next_image"]
+            # With a chunk cache asked for, read through h5py so that the cache serves the reads.
+            direct = direct_reader(self._dset) if self.options.cache_bytes == 0 else None
+            self._read_image = direct or self._dset.__getitem__
+        return self._dset
 
     def _read_images(self, rows: np.ndarray) -> np.ndarray:
         if self._images is not None:
@@ -148,8 +156,8 @@ class RowReader:
         out = np.empty((len(rows), *dset.shape[1:]), dset.dtype)
         try:
             for k, row in enumerate(rows):
-                out[k] = dset[int(row)]
-        except (OSError, RuntimeError, ValueError) as exc:
+                out[k] = self._read_image(int(row))
+        except (OSError, RuntimeError, ValueError, zlib.error) as exc:
             raise DatasetError(f"{self.path} is corrupt: reading next_image failed ({_first_line(exc)})") from None
         return out
 
