@@ -38,6 +38,13 @@ def test_card_lists_every_file_with_its_sha256(folder):
     assert write_card(folder / "sparse.h5") == card_file  # a file names its folder's card
 
 
+def test_card_ignores_a_file_still_being_written(folder):
+    """The writer's temporary file (hidden, renamed into place when verified) is never described."""
+    (folder / ".sparse.h5.tmp-123").write_bytes((folder / "sparse.h5").read_bytes()[:1000])
+    card = build_card(folder)
+    assert {o["contentUrl"] for o in card["distribution"]} == {"sparse.h5", "sparse.json", "dense.h5", "dense.json"}
+
+
 def test_validate_checks_the_card(folder):
     assert verify_card(folder / "sparse.h5") is False  # no card yet: nothing to check
     write_card(folder)
