@@ -110,9 +110,9 @@ class RowReader:
                 verify_card(self.path)
             with NdivDataset(self.path) as ds:
                 self.rows = ds.split(self.options.split) if self.options.split else np.arange(self.info.num_samples)
-                self._low = np.asarray(self.info.action_low, np.float32)
-                self._span = np.asarray(self.info.action_high - self.info.action_low, np.float32)
                 self.action = _load_checked(ds, "action")
+                if self.options.normalize_actions:
+                    self.action = ds.normalize_action(self.action)
                 self.next_state = _load_checked(ds, "next_state")
                 self.state_index = _load_checked(ds, "state_index")
                 self.states = _load_checked(ds, "states/state")
@@ -121,8 +121,6 @@ class RowReader:
                 self._images = _load_checked(ds, "next_image") if self.options.in_memory and wants_images else None
         except (OSError, KeyError, RuntimeError) as exc:
             raise DatasetError(f"{self.path} is corrupt ({_first_line(exc)})") from None
-        if self.options.normalize_actions:
-            self.action = (2.0 * (self.action - self._low) / self._span - 1.0).astype(np.float32)
         self._handle = self._dset = self._read_image = self._pid = None
 
     def __len__(self) -> int:
