@@ -98,11 +98,13 @@ def claims(rows: dict) -> list[str]:
     return lines
 
 
-def _cell(stats: dict | None) -> str:
+def _cell(stats: dict | None, seeds: int) -> str:
+    """mean ± std; a cell that fewer seeds filled than its row's others says how many."""
     if stats is None:
         return "–"
     text = f"{stats['mean']:.4f}"
-    return text if stats["std"] is None else f"{text} ± {stats['std']:.4f}"
+    text = text if stats["std"] is None else f"{text} ± {stats['std']:.4f}"
+    return text if stats["count"] >= seeds else f"{text} ({stats['count']} of {seeds} seeds)"
 
 
 def _columns(rows: dict, keys) -> list[str]:
@@ -126,7 +128,8 @@ def markdown(table: dict, evals: list[dict]) -> str:
                     for k in cols]
             out += [f"### {title}", "", "| row | " + " | ".join(head) + " |", "|---" * (len(cols) + 1) + "|"]
             for row, cells in rows.items():
-                out.append(f"| {row} | " + " | ".join(_cell(cells.get(k)) for k in cols) + " |")
+                seeds_here = max(c["count"] for c in cells.values())
+                out.append(f"| {row} | " + " | ".join(_cell(cells.get(k), seeds_here) for k in cols) + " |")
             out.append("")
         if ties:
             out += [f"Under {', '.join(METRIC_BY_KEY[k].label for k in sorted(ties))} the fitted Gaussian ties the "
