@@ -91,3 +91,21 @@ def test_report_errors_are_one_line(tmp_path):
         report.find_evals([tmp_path])
     with pytest.raises(NdivError, match="at least one"):
         report.find_evals([])
+
+
+def test_cli_errors_are_one_line_with_nonzero_exit(evals, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root, _ = evals
+    tool = str(Path(sys.executable).parent / "ndiv-train")
+    cases = [
+        [tool, "report", str(tmp_path / "missing"), "--out", str(tmp_path / "r")],
+        [tool, "evaluate", "--run", str(tmp_path / "no-run"), "--dense", str(root / "data" / "dense.h5")],
+        [tool, "evaluate", "--run", str(tmp_path), "--dense", str(root / "data" / "sparse.h5")],
+    ]
+    for argv in cases:
+        done = subprocess.run(argv, capture_output=True, text=True)
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 1 and len(lines) == 1 and lines[0].startswith("ndiv-train: error: "), done.stderr
