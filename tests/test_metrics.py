@@ -79,8 +79,11 @@ def test_sliced_wasserstein_closed_forms_and_pot():
     # A translation t: SW2^2 = E_theta (theta . t)^2 = |t|^2 / d, so SW2 = 1 / sqrt(2) here.
     assert metrics.sliced_wasserstein(x2, x2 + shift, projections=4000) == pytest.approx(2 ** -0.5, rel=0.03)
     assert metrics.sliced_wasserstein(x2, x2) == pytest.approx(0.0, abs=1e-12)
-    import ot
 
+
+def test_one_dimensional_w2_of_unequal_samples_matches_pot():
+    ot = pytest.importorskip("ot")  # POT: a test-only reference implementation
+    rng = np.random.default_rng(6)
     u, v = rng.standard_normal(700), rng.normal(0.3, 2.0, 450)  # unequal sizes
     w2_squared = ot.wasserstein_1d(u, v, p=2)
     assert metrics.sliced_wasserstein(u, v) ** 2 == pytest.approx(float(w2_squared), rel=1e-6)
