@@ -4,16 +4,16 @@ Usage: PYTHONPATH=. python benchmarks/bench_loaders.py [--data DIR] [--epochs 3]
 
 Without --data it generates the ball task (dense.h5: 10,000 rows of 64x64 next_image) in a temporary
 folder. Every rate is shuffled random access over the whole file, the median over epochs after the
-first (the first also pays worker start-up; it is reported separately). The PyTorch rows compare
+first (the first also pays worker start-up; it is reported separately); lazy and in-RAM loaders
+take turns epoch by epoch, so that their ratio holds on a machine whose load drifts. The PyTorch rows compare
 the lazy Dataset with `in_memory=True` (the same arrays in RAM, the same DataLoader, the same
 workers); "h5py decode" rows read images through h5py's filter pipeline instead of
-loaders.chunks, at several chunk-cache sizes, from which core.DEFAULT_CACHE_BYTES is chosen.
+loaders.chunks, also at several chunk-cache sizes, from which core.DEFAULT_CACHE_BYTES is chosen.
 The last line is one JSON object with every figure.
 """
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import statistics
@@ -21,41 +21,44 @@ import tempfile
 import time
 from pathlib import Path
 
-from ndiv_data.loaders import core
 from ndiv_data.loaders.core import DEFAULT_CACHE_BYTES
 
 FIELDS = ("action", "next_image")
 MIB = 1 << 20
-CACHES = (0, 1 * MIB, 64 * MIB, 256 * MIB)  # none, h5py's default, and two that hold many decoded images
+CACHES = (0, 1 * MIB, 64 * MIB, 256 * MIB)  # direct reads, h5py's default, and two that hold many decoded images
 
 
-@contextlib.contextmanager
-def h5py_decoding():
-    """Images read through h5py's filter pipeline instead of loaders.chunks (forked workers inherit it)."""
-    saved = core.direct_reader
-    core.direct_reader = lambda dset: None
-    try:
-        yield
-    finally:
-        core.direct_reader = saved
+def rates_of(*make_epochs, epochs: int) -> list[dict]:
+    """samples/s of each make_epoch() (a pass that returns its number of samples), taking turns
+    epoch by epoch so that every contender sees the same machine load (a shared machine drifts)."""
+    runs = [[] for _ in make_epochs]
+    for _ in range(epochs):
+        for run, make_epoch in zip(runs, make_epochs):
+            start = time.perf_counter()
+            n = make_epoch()
+            run.append(n / (time.perf_counter() - start))
+    return [{"samples_per_s": round(statistics.median(r[1:] or r)), "first_epoch": round(r[0])} for r in runs]
 
 
 def rate(make_epoch, epochs: int) -> dict:
-    """samples/s of each pass of make_epoch() (which returns the number of samples it went through)."""
-    rates = []
-    for _ in range(epochs):
-        start = time.perf_counter()
-        n = make_epoch()
-        rates.append(n / (time.perf_counter() - start))
-    steady = rates[1:] or rates
-    return {"samples_per_s": round(statistics.median(steady)), "first_epoch": round(rates[0])}
+    return rates_of(make_epoch, epochs=epochs)[0]
 
 
-def torch_rate(path, workers: int, batch_size: int, epochs: int, **options) -> dict:
+def torch_epoch(path, workers: int, batch_size: int, direct: bool = True, **options):
     from ndiv_data.loaders.torch import torch_loader
 
     loader = torch_loader(path, batch_size=batch_size, num_workers=workers, shuffle=True, fields=FIELDS, **options)
-    return rate(lambda: sum(len(b["action"]) for b in loader), epochs)
+    loader.dataset.reader.decode_direct = direct  # workers fork from this object on the first epoch
+
+    def epoch() -> int:
+        return sum(len(b["action"]) for b in loader)
+
+    epoch.loader = loader
+    return epoch
+
+
+def torch_rate(path, workers: int, batch_size: int, epochs: int, **options) -> dict:
+    return rate(torch_epoch(path, workers, batch_size, **options), epochs)
 
 
 def jax_rate(path, batch_size: int, epochs: int, on_device: bool) -> dict:
@@ -106,8 +109,8 @@ def main() -> None:
     print(table([(k, v) for k, v in figures["rates"].items()]))
     for workers in (0, 2):
         print(f"lazy / in-RAM, {workers} workers: {figures[f'ratio_{workers}_workers']:.2f}")
-    print(f"image reads chosen by this run (first pass): {figures['chosen_image_read']} (the default: cache_bytes="
-          f"{figures['default_cache_bytes']}, i.e. direct); load average {figures['load_average']} on {figures['cpus']} CPUs")
+    print(f"cache_bytes chosen by this run (first pass; 0 = direct chunk reads): {figures['chosen_cache_bytes']} "
+          f"(the default: {figures['default_cache_bytes']}); load average {figures['load_average']} on {figures['cpus']} CPUs")
     print(json.dumps(figures))
 
 
@@ -116,21 +119,25 @@ def run_all(path: Path, batch_size: int, epochs: int) -> dict:
 
     with ndiv_data.open(path) as ds:
         rows, shape = ds.info.num_samples, ds["next_image"].shape[1:]
-    rates, first_pass = {}, {}
-    for workers in (0, 2):  # lazy and in RAM back to back, so that both see the same machine load
-        rates[f"torch {workers} workers, lazy (direct chunks)"] = torch_rate(path, workers, batch_size, epochs)
-        rates[f"torch {workers} workers, in RAM"] = torch_rate(path, workers, batch_size, epochs, in_memory=True)
-    first_pass["direct"] = rates["torch 0 workers, lazy (direct chunks)"]["first_epoch"]
-    with h5py_decoding():
-        for cache in CACHES:
-            name = f"torch 0 workers, h5py decode, cache {cache // MIB} MiB"
-            rates[name] = torch_rate(path, 0, batch_size, epochs, cache_bytes=cache)
-            first_pass[cache] = rates[name]["first_epoch"]
-        rates["torch 2 workers, h5py decode"] = torch_rate(path, 2, batch_size, epochs)
-    # Judged on the first pass (nothing cached yet: every file larger than the cache is always in
-    # this regime); among settings within 10% of the fastest, the one using the least RAM.
+    rates = {}
+    for workers in (0, 2):  # contenders take turns epoch by epoch: each ratio sees one machine load
+        names = [f"torch {workers} workers, lazy (direct chunks)", f"torch {workers} workers, lazy (h5py decode)",
+                 f"torch {workers} workers, in RAM"]
+        found = rates_of(torch_epoch(path, workers, batch_size), torch_epoch(path, workers, batch_size, direct=False),
+                         torch_epoch(path, workers, batch_size, in_memory=True), epochs=epochs)
+        rates.update(zip(names, found))
+    # Chunk caches serve h5py's reads only; judged on the first pass (nothing cached yet, as for any
+    # file larger than the cache), the least RAM within 10% of the fastest.
+    # One after another, each closed before the next: HDF5 shares an open dataset's chunk cache
+    # between all handles of the file in a process, so caches run side by side would be one cache.
+    first_pass = {0: rates["torch 0 workers, lazy (direct chunks)"]["first_epoch"]}
+    for cache in CACHES[1:]:
+        epoch = torch_epoch(path, 0, batch_size, cache_bytes=cache)
+        rates[f"torch 0 workers, h5py decode, cache {cache // MIB} MiB"] = rate(epoch, epochs)
+        first_pass[cache] = rates[f"torch 0 workers, h5py decode, cache {cache // MIB} MiB"]["first_epoch"]
+        epoch.loader.dataset.reader.close()
     best = max(first_pass.values())
-    chosen = next(k for k in ("direct", *CACHES) if first_pass[k] >= 0.9 * best)
+    chosen = next(c for c in CACHES if first_pass[c] >= 0.9 * best)
     rates["jax, numpy batches (float32 images)"] = jax_rate(path, batch_size, epochs, on_device=False)
     rates["jax, prefetch_to_device (float32 images)"] = jax_rate(path, batch_size, epochs, on_device=True)
     rates["tf.data, from_generator (lazy)"] = tf_rate(path, batch_size, epochs, in_memory=False)
@@ -148,7 +155,7 @@ def run_all(path: Path, batch_size: int, epochs: int) -> dict:
         "ratio_0_workers": round(ratio[0], 3),
         "ratio_2_workers": round(ratio[2], 3),
         "target_ratio_2_workers": 0.5,
-        "chosen_image_read": chosen if chosen == "direct" else f"h5py, cache {chosen} bytes",
+        "chosen_cache_bytes": chosen,
         "default_cache_bytes": DEFAULT_CACHE_BYTES,
     }
 

@@ -127,3 +127,12 @@ def test_a_new_process_opens_its_own_handle(ball_dir, monkeypatch):
     monkeypatch.setattr(core.os, "getpid", lambda: real_pid + 1)
     reader._image_dataset()
     assert reader._handle is not first and reader._pid == real_pid + 1
+
+
+def test_close_releases_the_handle_and_a_later_read_reopens(ball_dir):
+    reader = RowReader(ball_dir / "sparse.h5")
+    before = reader.batch([2])["next_image"]
+    handle = reader._handle
+    reader.close()
+    assert not handle  # an h5py File is falsy once closed
+    np.testing.assert_array_equal(reader.batch([2])["next_image"], before)

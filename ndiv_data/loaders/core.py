@@ -98,6 +98,8 @@ def _load_checked(ds: NdivDataset, name: str) -> np.ndarray:
 class RowReader:
     """Samples of one ndiv dataset file as dicts of numpy arrays (see FIELDS)."""
 
+    decode_direct = True  # False: images always through h5py's filter pipeline (benchmarks, debugging)
+
     def __init__(self, path, options: LoaderOptions | None = None):
         self.path = Path(path)
         self.options = options or LoaderOptions()
@@ -143,9 +145,16 @@ class RowReader:
             self._pid = os.getpid()
             self._dset = self._handle["next_image"]
             # With a chunk cache asked for, read through h5py so that the cache serves the reads.
-            direct = direct_reader(self._dset) if self.options.cache_bytes == 0 else None
+            direct = direct_reader(self._dset) if self.options.cache_bytes == 0 and self.decode_direct else None
             self._read_image = direct or self._dset.__getitem__
         return self._dset
+
+    def close(self) -> None:
+        """Close this process's handle (HDF5 shares one open dataset, and its chunk cache, between
+        all handles of a file in a process, so a reader that is done should let go)."""
+        if self._handle is not None and self._pid == os.getpid():
+            self._handle.close()
+        self._handle = self._dset = self._read_image = self._pid = None
 
     def _read_images(self, rows: np.ndarray) -> np.ndarray:
         if self._images is not None:
