@@ -8,6 +8,7 @@ Pure NumPy: importable by the trainer and by readers without Warp.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,7 +76,51 @@ class Boxes:
         return {k: np.asarray(getattr(self, k), np.float32) for k in ("low", "high", "period")}
 
 
-FAMILIES = {"annular_sectors": AnnularSectors, "boxes": Boxes}
+@dataclass(frozen=True)
+class BoxesKeepOut(Boxes):
+    """`Boxes` on the action, plus keep-out discs that the simulated outcome must stay out of.
+
+    `keepout` is (D, 3): centre x, y and radius (m) of discs on the table. `component` is the action
+    part only; a task checks the discs on the outcome after simulation (`outside_discs`), so a valid
+    action lies in a cell and its outcome avoids every disc.
+    """
+
+    keepout: np.ndarray
+    family: str = field(default="boxes_keepout", init=False)
+
+    def params(self) -> dict:
+        return super().params() | {"keepout": np.asarray(self.keepout, np.float32)}
+
+
+def keepout_disc(state: np.ndarray, points: np.ndarray, half_extent: float, radius: tuple[float, float],
+                 gap: tuple[float, float]) -> np.ndarray:
+    """A keep-out disc (x, y, r) on the table [-half_extent, half_extent]^2: radius uniform in `radius`, its
+    edge between gap[0] and gap[1] m from the nearest of `points` (Q, 2), uniform otherwise.
+
+    Drawn from a generator seeded by the first 8 bytes (little-endian) of the SHA-256 of the state's
+    float32 bytes: a function of the state alone, so checking an outcome needs nothing but its state.
+    """
+    digest = hashlib.sha256(np.asarray(state, np.float32).tobytes()).digest()
+    rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
+    points = np.asarray(points, np.float64)
+    for _ in range(10_000):
+        r = rng.uniform(*radius)
+        centre = rng.uniform(-half_extent + r, half_extent - r, 2)
+        edge = np.linalg.norm(points - centre, axis=1).min() - r
+        if gap[0] <= edge <= gap[1]:
+            return np.array([centre[0], centre[1], r], np.float32)
+    raise ValueError("no room for a keep-out disc on the table")
+
+
+def outside_discs(points: np.ndarray, discs: np.ndarray, clearance: float = 0.0) -> np.ndarray:
+    """(N,) bool: every point of row n (points (N, Q, 2)) keeps `clearance` away from the discs (N, D, 3)."""
+    pts = np.asarray(points, np.float64)[:, :, None, :]
+    discs = np.asarray(discs, np.float64)[:, None, :, :]
+    dist = np.linalg.norm(pts - discs[..., :2], axis=-1)
+    return np.all(dist >= discs[..., 2] + clearance, axis=(1, 2))
+
+
+FAMILIES = {"annular_sectors": AnnularSectors, "boxes": Boxes, "boxes_keepout": BoxesKeepOut}
 
 
 def _first_true(inside: np.ndarray) -> np.ndarray:

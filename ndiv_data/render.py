@@ -52,6 +52,24 @@ def polyline(img: np.ndarray, points_px: np.ndarray, thickness: int, rgb) -> Non
     cv2.polylines(img, [points_px.reshape(-1, 1, 2)], False, rgb, thickness, cv2.LINE_AA, SHIFT)
 
 
+def stroke_outline(points: np.ndarray, half_width: float) -> np.ndarray:
+    """Closed outlines (N, 2Q, 2) of polylines `points` (N, Q, 2) widened by `half_width` on each side.
+
+    For `fill_polygon`: one filled polygon per stroke is several times faster than OpenCV's thick
+    anti-aliased polylines, and it has the true width at any image size.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    tangent = np.gradient(pts, axis=1)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=2, keepdims=True), 1e-12)
+    offset = half_width * np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
+    return np.concatenate([pts + offset, (pts - offset)[:, ::-1]], axis=1)
+
+
+def fill_polygon(img: np.ndarray, points_px: np.ndarray, rgb) -> None:
+    """A filled anti-aliased polygon; `points_px` (Q, 2) from world_to_pixel."""
+    cv2.fillPoly(img, [points_px.reshape(-1, 1, 2)], rgb, cv2.LINE_AA, SHIFT)
+
+
 def arrow(img: np.ndarray, tail_px: np.ndarray, head_px: np.ndarray, rgb, thickness: int = 1) -> None:
     cv2.arrowedLine(img, (int(tail_px[0]), int(tail_px[1])), (int(head_px[0]), int(head_px[1])), rgb,
                     thickness, cv2.LINE_AA, SHIFT, 0.25)

@@ -3,9 +3,13 @@ from __future__ import annotations
 
 from ndiv_data.errors import NdivError
 from ndiv_data.tasks.ball import BallTask
+from ndiv_data.tasks.roller import RollerTask
+from ndiv_data.tasks.rope import RopeTask
 
 REGISTRY = {
     "ball": BallTask,
+    "rope": RopeTask,
+    "roller": RollerTask,
 }
 
 
