@@ -25,16 +25,19 @@ def generate(
     image_size: int = typer.Option(64, help="Image side in pixels (16-128)."),
     device: str = typer.Option("cpu", help="Warp device: cpu or cuda."),
     workers: int = typer.Option(1, help="Worker processes (the files do not depend on it)."),
+    shard: Optional[str] = typer.Option(None, help="K/N: write only shard K of N (0-based) as shard files, "
+                                                   "for `ndiv-data merge` (docs/scaling.md)."),
 ) -> None:
     """Write OUT/sparse.h5 and OUT/dense.h5 (with JSON sidecars) for TASK."""
     from ndiv_data.build import GenerateRequest, generate as build
+    from ndiv_data.io.merge import parse_shard
     from ndiv_data.sim.warp_setup import warp_device
     from ndiv_data.tasks import get_task
 
     get_task(task)
     req = GenerateRequest(task=task, out=out or Path("data") / task, n=n, dense_n=dense_n, dense=dense,
                           states=states, test_states=test_states, seed=seed, image_size=image_size,
-                          device=device, workers=workers)
+                          device=device, workers=workers, shard=parse_shard(shard))
     warp_device(device)
     req.check()
     with progress_bar() as bar:
@@ -44,6 +47,18 @@ def generate(
 
         paths = build(req, factory)
     for path in paths:
+        console.print(f"wrote {path}")
+
+
+@app.command()
+def merge(
+    shards: list[Path] = typer.Argument(..., help="Shard files, or folders holding them (from generate --shard)."),
+    out: Path = typer.Option(..., help="Output folder for sparse.h5 and dense.h5."),
+) -> None:
+    """Join the shards of one generate request into the files a single run would write (byte-identical)."""
+    from ndiv_data.io.merge import merge_shards
+
+    for path in merge_shards(shards, out):
         console.print(f"wrote {path}")
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from ndiv_data.constraints import stack_params
 from ndiv_data.errors import NdivError
-from ndiv_data.generate import Job, make_splits, plan_units, run_parallel, split_counts, versions
+from ndiv_data.generate import Job, empty_rows, make_splits, plan_units, run_parallel, split_counts, versions
 from ndiv_data.io import schema
 from ndiv_data.io.writer import write_dataset
 from ndiv_data.tasks import get_task
@@ -32,6 +32,7 @@ class GenerateRequest:
     device: str = "cpu"
     workers: int = 1
     task_overrides: dict = field(default_factory=dict)
+    shard: tuple[int, int] | None = None  # (K, N): write only shard K of N (0 <= K < N), for `merge`
 
     def check(self) -> None:
         if self.n <= 0:
@@ -47,6 +48,8 @@ class GenerateRequest:
             raise NdivError(f"--workers must be positive, got {self.workers}")
         if self.seed < 0:
             raise NdivError(f"--seed must be non-negative, got {self.seed}")
+        if self.shard is not None and not (self.shard[1] >= 1 and 0 <= self.shard[0] < self.shard[1]):
+            raise NdivError(f"--shard K/N needs 0 <= K < N, got {self.shard[0]}/{self.shard[1]}")
         check_writable_folder(Path(self.out))
 
 
@@ -89,8 +92,18 @@ def root_attrs(task, kind: str, seed: int, num_states: int, num_samples: int, im
     }
 
 
-def build_kind(req: GenerateRequest, kind: str, progress=None) -> tuple[dict, dict, dict]:
-    """(attrs, arrays, group_attrs) of one file."""
+@dataclass(frozen=True)
+class KindPlan:
+    """What one file holds: its task, state ids and the work units that sample its rows."""
+
+    task: object
+    kind: str
+    ids: list[int]
+    total: int
+    units: list
+
+
+def plan_kind(req: GenerateRequest, kind: str) -> KindPlan:
     task = get_task(req.task, **req.task_overrides)
     n_train = 1 if task.fixed_state else (req.states or task.default_states)
     n_test = 1 if task.fixed_state else (req.test_states or task.default_test_states)
@@ -99,8 +112,27 @@ def build_kind(req: GenerateRequest, kind: str, progress=None) -> tuple[dict, di
     per_state = split_counts(req.n, len(ids)) if kind == "sparse" else [req.dense_n] * len(ids)
     if min(per_state) <= 0:
         raise NdivError(f"--n {req.n} is fewer than the {len(ids)} training states; give each state at least one sample")
-    job = Job(req.task, dict(req.task_overrides), kind, req.seed, req.image_size, req.device)
-    rows = run_parallel(job, plan_units(per_state, ids), req.workers, progress)
+    return KindPlan(task, kind, ids, total, plan_units(per_state, ids))
+
+
+def job_for(req: GenerateRequest, kind: str) -> Job:
+    return Job(req.task, dict(req.task_overrides), kind, req.seed, req.image_size, req.device)
+
+
+def build_kind(req: GenerateRequest, kind: str, progress=None) -> tuple[dict, dict, dict]:
+    """(attrs, arrays, group_attrs) of one file."""
+    plan = plan_kind(req, kind)
+    rows = run_parallel(job_for(req, kind), plan.units, req.workers, progress)
+    return assemble_kind(req, plan, rows)
+
+
+def assemble_kind(req: GenerateRequest, plan: KindPlan, rows: dict, generator: dict | None = None
+                  ) -> tuple[dict, dict, dict]:
+    """The file's (attrs, arrays, group_attrs) from its sampled rows (all units, in order).
+
+    `generator`: the software versions that sampled the rows, when they were sampled elsewhere (shards).
+    """
+    task, kind, ids = plan.task, plan.kind, plan.ids
     states = np.stack([task.state_for(req.seed, sid) for sid in ids]).astype(np.float32)
     arrays = {
         "action": rows["action"],
@@ -113,7 +145,7 @@ def build_kind(req: GenerateRequest, kind: str, progress=None) -> tuple[dict, di
     }
     group_attrs = {}
     if kind == "sparse":
-        arrays["splits/train"], arrays["splits/val"] = make_splits(total, req.seed)
+        arrays["splits/train"], arrays["splits/val"] = make_splits(plan.total, req.seed)
     else:
         regions = [task.region_for(req.seed, sid, s) for sid, s in zip(ids, states)]
         arrays["constraint/component"] = rows["component"]
@@ -124,21 +156,50 @@ def build_kind(req: GenerateRequest, kind: str, progress=None) -> tuple[dict, di
             "num_components": np.asarray([r.num_components for r in regions], np.int32),
             "description": f"{task.name}: see specs/tasks.md",
         }
-    attrs = root_attrs(task, kind, req.seed, len(ids), total, req.image_size)
+    attrs = root_attrs(task, kind, req.seed, len(ids), plan.total, req.image_size)
+    if generator is not None:
+        attrs["generator"] = generator
     return attrs, arrays, group_attrs
 
 
 def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
-    """Write req.out/sparse.h5 (and dense.h5) with their sidecars; return the paths written."""
+    """Write req.out/sparse.h5 (and dense.h5) with their sidecars; return the paths written.
+
+    With req.shard = (K, N), write shard files instead (KIND.shard-K-of-N.h5, see io/merge.py):
+    the rows of shard K's contiguous range of work units, for `merge_shards` to join.
+    """
     req.check()
     written = []
     kinds = ["sparse", "dense"] if req.dense else ["sparse"]
     for kind in kinds:
+        if req.shard is not None:
+            written.append(generate_shard(req, kind, progress_factory))
+            continue
         path = Path(req.out) / f"{kind}.h5"
         progress = progress_factory(kind, expected_rows(req, kind)) if progress_factory else None
         attrs, arrays, group_attrs = build_kind(req, kind, progress)
         written.append(write_dataset(path, attrs, arrays, group_attrs))
     return written
+
+
+def generate_shard(req: GenerateRequest, kind: str, progress_factory=None) -> Path:
+    from ndiv_data.io.merge import shard_path, write_shard
+
+    index, count = req.shard
+    plan = plan_kind(req, kind)
+    start, stop = shard_bounds(len(plan.units), index, count)
+    units = plan.units[start:stop]
+    progress = progress_factory(kind, sum(u.count for u in units)) if progress_factory else None
+    if units:
+        rows = run_parallel(job_for(req, kind), units, req.workers, progress)
+    else:
+        rows = empty_rows(plan.task, req.image_size)
+    return write_shard(shard_path(req.out, kind, index, count), req, kind, (start, stop, len(plan.units)), rows)
+
+
+def shard_bounds(num_units: int, index: int, count: int) -> tuple[int, int]:
+    """Shard `index` of `count`: a contiguous range of the work units (some are empty if count > num_units)."""
+    return index * num_units // count, (index + 1) * num_units // count
 
 
 def expected_rows(req: GenerateRequest, kind: str) -> int:

@@ -107,6 +107,17 @@ def run_units(job: Job, units: list[Unit]) -> dict:
     }
 
 
+def empty_rows(task, image_size: int) -> dict:
+    """run_units' result for no units (a shard with nothing to do)."""
+    return {
+        "action": np.zeros((0, task.action_dim), np.float32),
+        "next_state": np.zeros((0, task.state_dim), np.float32),
+        "component": np.zeros(0, np.int16),
+        "state_index": np.zeros(0, np.int32),
+        "next_image": np.zeros((0, image_size, image_size, 3), np.uint8),
+    }
+
+
 def _concat(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
