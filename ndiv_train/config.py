@@ -24,6 +24,7 @@ class TrainConfig:
     method: str = "ndiv"  # ndiv | gan (ndiv without the ndiv term) | vae (conditional VAE)
     seed: int = 0
     device: str = "cpu"
+    cpu_threads: int = 1  # torch intra-op threads on the CPU: these nets are small, threads cost more than they give
     # stage 1: state autoencoder; stage 2: generative model and forward dynamics, jointly
     ae_steps: int = 300
     steps: int = 3000
@@ -58,7 +59,7 @@ class TrainConfig:
             raise NdivError(f"unknown state_encoder {self.state_encoder!r} (choose one of {', '.join(STATE_ENCODERS)})")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise NdivError(f"unknown device {self.device!r} (use cpu or cuda)")
-        positive = ("feature_dim", "latent_dim", "hidden", "ae_batch", "states_per_step", "checkpoint_every",
+        positive = ("cpu_threads", "feature_dim", "latent_dim", "hidden", "ae_batch", "states_per_step", "checkpoint_every",
                     "keep_checkpoints", "log_every", "lr_ae", "lr_g", "lr_d", "lr_f")
         for name in positive:
             if getattr(self, name) <= 0:

@@ -28,6 +28,7 @@ class FitResult:
     seconds: float
     last_losses: dict
     checkpoint: Path | None
+    models: torch.nn.ModuleDict | None = None  # the trained networks (None after a spawned DDP run)
 
 
 def make_optimizers(cfg, nets) -> dict:
@@ -55,6 +56,8 @@ def payload(cfg, data, nets, opts, rng_states, elapsed: float) -> dict:
 
 def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
     cfg = plan.cfg
+    if ctx.device == "cpu":
+        torch.set_num_threads(cfg.cpu_threads)  # measured: 1 thread is 2-20x faster here (docs/training.md)
     data = TrainingData(plan.data_path, ctx.device)
     sizes = Sizes(data.info.action_dim, data.info.state_dim, data.info.image_size)
     nets = build_models(cfg, sizes).to(ctx.device)
@@ -103,7 +106,7 @@ def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
     if log:
         log.close()
     return FitResult(plan.run_dir, cfg.total_steps - start, time.perf_counter() - t0 - elapsed, losses,
-                     latest_checkpoint(plan.run_dir))
+                     latest_checkpoint(plan.run_dir), nets)
 
 
 def _worker(rank: int, world: int, plan: RunPlan, progress: bool) -> None:

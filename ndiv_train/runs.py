@@ -19,7 +19,7 @@ from ndiv_train.data import find_default_data, open_training_file
 
 DEFAULT_RUNS_ROOT = Path("runs")
 # what may change when a run is resumed: its length and where/how often it reports, nothing it learns from
-RESUMABLE = {"steps", "device", "checkpoint_every", "log_every", "keep_checkpoints"}
+RESUMABLE = {"steps", "device", "cpu_threads", "checkpoint_every", "log_every", "keep_checkpoints"}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""ndiv trainer: state autoencoder, ndiv conditional GAN, forward dynamics, cVAE/cGAN baselines (torch, no Warp)."""

@@ -1,0 +1,59 @@
+"""DistributedDataParallel on the CPU: 2 gloo processes on tiny data keep identical weights, rank 0 writes."""
+from __future__ import annotations
+
+import hashlib
+
+import torch
+
+from ndiv_train import distributed as ddp
+from ndiv_train.checkpoint import list_checkpoints, load_checkpoint
+from ndiv_train.fit import fit, train
+from ndiv_train.runs import plan_run, write_run_files
+from tests.train_data import write_tiny
+
+TINY = {"hidden": 16, "feature_dim": 4, "latent_dim": 2, "ae_batch": 4, "samples_per_state": 4,
+        "ae_steps": 4, "steps": 8, "checkpoint_every": 6, "log_every": 2}
+
+
+def _digest(nets) -> str:
+    h = hashlib.sha256()
+    for name, value in sorted(nets.state_dict().items()):
+        h.update(name.encode() + value.detach().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _worker(rank, world, plan, out_file):
+    """Train as one rank, then compare every rank's weights (DDP must keep them identical)."""
+    ctx = ddp.init(rank, world, "cpu")
+    try:
+        result = train(plan, ctx, progress=False)
+        digests = ddp.gather(_digest(result.models), ctx)
+        if rank == 0:
+            out_file.write_text(" ".join(digests))
+    finally:
+        ddp.shutdown()
+
+
+def test_two_gloo_processes_stay_in_sync_and_only_rank_0_writes(tmp_path):
+    data = write_tiny(tmp_path / "sparse.h5", num_states=3, per_state=6, image_size=16)
+    plan = plan_run(data, tmp_path / "run", False, TINY)
+    write_run_files(plan)
+    ddp.spawn(_worker, 2, (plan, tmp_path / "digests.txt"))
+    digests = (tmp_path / "digests.txt").read_text().split()
+    assert len(digests) == 2 and digests[0] == digests[1]
+    saved = load_checkpoint(list_checkpoints(tmp_path / "run")[-1])
+    assert saved["step"] == 12 and len(saved["rng"]) == 2  # both ranks' generators, for an exact resume
+    assert not torch.equal(saved["rng"][0], saved["rng"][1])  # each rank drew its own batches
+    assert [p.name for p in list_checkpoints(tmp_path / "run")] == ["step_0000006.pt", "step_0000012.pt"]
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6  # the header and steps 2, 4, ..., 12, each written once (by rank 0)
+
+
+def test_nproc_2_through_fit_differs_from_one_process(tmp_path):
+    data = write_tiny(tmp_path / "sparse.h5", num_states=3, per_state=6, image_size=16)
+    fit(plan_run(data, tmp_path / "two", False, TINY), nproc=2, progress=False)
+    fit(plan_run(data, tmp_path / "one", False, TINY), progress=False)
+    two = load_checkpoint(list_checkpoints(tmp_path / "two")[-1])["models"]["gen"]
+    one = load_checkpoint(list_checkpoints(tmp_path / "one")[-1])["models"]["gen"]
+    assert all(torch.isfinite(v).all() for v in two.values())
+    assert any(not torch.equal(one[k], two[k]) for k in one)  # two ranks average two batches per step

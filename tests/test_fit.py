@@ -1,0 +1,128 @@
+"""The training loop: learning, exact resume, the NaN guard, default folders, one-line CLI errors."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ndiv_cli.common import run as run_cli
+from ndiv_cli.train import app
+from ndiv_data.errors import NdivError
+from ndiv_train import steps
+from ndiv_train.checkpoint import list_checkpoints, load_checkpoint
+from ndiv_train.fit import fit
+from ndiv_train.runlog import read_log
+from ndiv_train.runs import plan_run
+from ndiv_train.sample import load_run
+from tests.train_data import cluster_centres, write_tiny
+
+TINY = {"hidden": 32, "feature_dim": 8, "latent_dim": 2, "ae_batch": 8, "samples_per_state": 8, "log_every": 5}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tiny")
+    write_tiny(folder / "dense.h5", kind="dense")
+    return write_tiny(folder / "sparse.h5")
+
+
+def train(data, out, **values):
+    return fit(plan_run(data, out, False, TINY | values), progress=False)
+
+
+def test_tiny_overfit_learns_both_clusters_of_each_state(tiny, tmp_path):
+    result = train(tiny, tmp_path / "r", method="vae", state_encoder="mlp", ae_steps=100, steps=600,
+                   lr_g=3e-3, lr_f=3e-3, kl_weight=0.005)
+    log = read_log(tmp_path / "r" / "metrics.csv")
+    f_losses = [float(r["f"]) for r in log if r["f"]]
+    assert f_losses[-1] < 0.2 * f_losses[0]  # the forward model learns
+    run = load_run(tmp_path / "r")
+    s, img, _ = run.load_states(tiny)
+    a = run.sample_actions(s, img, 400, rng=0)
+    centres = cluster_centres(2, 2)
+    for k in range(2):  # each state's samples sit near +c_k or -c_k, and both halves are used
+        dist = np.minimum(np.linalg.norm(a[k] - centres[k], axis=1), np.linalg.norm(a[k] + centres[k], axis=1))
+        assert np.median(dist) < 0.25  # an untrained generator (actions near 0) is 0.35 and 0.85 off
+        near_plus = np.linalg.norm(a[k] - centres[k], axis=1) < np.linalg.norm(a[k] + centres[k], axis=1)
+        assert 0.15 < near_plus.mean() < 0.85
+    assert result.steps == 700
+
+
+def _final_models(run_dir):
+    return load_checkpoint(list_checkpoints(run_dir)[-1])["models"]
+
+
+@pytest.mark.parametrize("method", ["ndiv", "vae"])
+def test_resumed_run_equals_uninterrupted(tiny, tmp_path, method):
+    cfg = dict(method=method, ae_steps=10, checkpoint_every=10)
+    train(tiny, tmp_path / "full", steps=30, **cfg)
+    train(tiny, tmp_path / "part", steps=10, **cfg)  # stops at step 20 ...
+    fit(plan_run(None, tmp_path / "part", True, {"steps": 30}), progress=False)  # ... and goes on to 40
+    full, part = _final_models(tmp_path / "full"), _final_models(tmp_path / "part")
+    for net in full:
+        for name, value in full[net].items():
+            assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "time_s"} for r in rows]  # noqa: E731
+    assert strip(read_log(tmp_path / "full" / "metrics.csv")) == strip(read_log(tmp_path / "part" / "metrics.csv"))
+
+
+def test_nan_guard_stops_and_keeps_the_last_good_checkpoint(tiny, tmp_path, monkeypatch):
+    real, calls = steps.losses.ndiv_loss, {"n": 0}
+
+    def poisoned(z, a, alpha=0.8):
+        calls["n"] += 1
+        return real(z, a, alpha) * (float("nan") if calls["n"] > 12 else 1.0)
+
+    monkeypatch.setattr(steps.losses, "ndiv_loss", poisoned)
+    with pytest.raises(NdivError, match=r"step 18: a loss is not finite .*step_0000015\.pt"):
+        train(tiny, tmp_path / "r", ae_steps=5, steps=30, checkpoint_every=5)
+    assert [p.name for p in list_checkpoints(tmp_path / "r")][-1] == "step_0000015.pt"
+    good = load_checkpoint(list_checkpoints(tmp_path / "r")[-1])
+    assert all(torch.isfinite(v).all() for v in good["models"]["gen"].values())
+
+
+def cli(argv, capsys):
+    code = run_cli(app, "ndiv-train", [str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_bare_fit_finds_the_data_folder_and_writes_under_runs(tiny, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli(["fit"], capsys)
+    assert code == 1 and "ndiv-data generate ball" in err
+    write_tiny(tmp_path / "data" / "tiny" / "sparse.h5")
+    code, _, err = cli(["fit", "--steps", 5, "--ae-steps", 2, "--quiet", "--set", "hidden=16"], capsys)
+    assert code == 0, err
+    assert "runs/tiny-ndiv-s0" in err and (tmp_path / "runs/tiny-ndiv-s0/config.json").exists()
+    assert json.loads((tmp_path / "runs/tiny-ndiv-s0/config.json").read_text())["hidden"] == 16
+    write_tiny(tmp_path / "data" / "other" / "sparse.h5")
+    code, _, err = cli(["fit"], capsys)
+    assert code == 1 and "--data data/other/sparse.h5 or --data data/tiny/sparse.h5" in err
+
+
+def test_bad_input_is_one_line_and_exit_1(tiny, tmp_path, capsys):
+    foreign = tmp_path / "notes.h5"
+    foreign.write_text("not hdf5")
+    toml = tmp_path / "c.toml"
+    toml.write_text("ndiv_lamda = 3\n")
+    out = ["--out", tmp_path / "r"]
+    cases = {
+        "dense evaluation file": ["fit", "--data", tiny.parent / "dense.h5", *out],
+        "no such file": ["fit", "--data", tmp_path / "missing.h5", *out],
+        "not an HDF5 file": ["fit", "--data", foreign, *out],
+        "unknown method 'gen'": ["fit", "--data", tiny, "--method", "gen", *out],
+        "did you mean 'ndiv_lambda'": ["fit", "--data", tiny, "--config", toml, *out],
+        "unknown config field 'lr'": ["fit", "--data", tiny, "--set", "lr=1", *out],
+        "hidden must be a int": ["fit", "--data", tiny, "--set", "hidden=big", *out],
+        "--resume needs --out": ["fit", "--data", tiny, "--resume"],
+        "holds no run to resume": ["fit", "--data", tiny, "--resume", *out],
+        "no such run folder": ["sample", "--run", tmp_path / "nope", "--out", tmp_path / "s.h5"],
+    }
+    for needle, argv in cases.items():
+        code, _, err = cli(argv, capsys)
+        assert code == 1, (needle, err)
+        assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
