@@ -112,6 +112,17 @@ def keepout_disc(state: np.ndarray, points: np.ndarray, half_extent: float, radi
     raise ValueError("no room for a keep-out disc on the table")
 
 
+def keepout_rows(states: np.ndarray, keepout) -> np.ndarray:
+    """keepout(state) -> (3,) for every row of `states` (N, S), as (N, 1, 3); computed once per distinct state."""
+    found: dict[bytes, np.ndarray] = {}
+    rows = np.asarray(states, np.float32)
+    for row in rows:
+        key = row.tobytes()
+        if key not in found:
+            found[key] = keepout(row)
+    return np.stack([found[row.tobytes()] for row in rows])[:, None, :]
+
+
 def outside_discs(points: np.ndarray, discs: np.ndarray, clearance: float = 0.0) -> np.ndarray:
     """(N,) bool: every point of row n (points (N, Q, 2)) keeps `clearance` away from the discs (N, D, 3)."""
     pts = np.asarray(points, np.float64)[:, :, None, :]

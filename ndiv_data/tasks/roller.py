@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ndiv_data import render
-from ndiv_data.constraints import BoxesKeepOut, keepout_disc, outside_discs
+from ndiv_data.constraints import BoxesKeepOut, keepout_disc, keepout_rows, outside_discs
 from ndiv_data.sim import rigid_capsule
 from ndiv_data.sim.rigid_capsule import CapsuleParams
 from ndiv_data.tasks.base import StateField, Task
@@ -84,8 +84,7 @@ class RollerTask(Task):
         nxt = np.where(ok[:, None], nxt, 0.0)
         ends = rigid_capsule.capsule_axis_points(nxt, p, 2)
         ok &= np.abs(ends).max(axis=(1, 2)) <= p.half_extent - p.radius
-        unique, inverse = np.unique(np.asarray(states, np.float32), axis=0, return_inverse=True)
-        discs = np.stack([self.keepout(s) for s in unique])[np.ravel(inverse)][:, None, :]
+        discs = keepout_rows(states, self.keepout)
         ok &= outside_discs(rigid_capsule.capsule_axis_points(nxt, p, 9), discs, clearance=p.radius)
         return ok
 

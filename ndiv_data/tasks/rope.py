@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ndiv_data import render
-from ndiv_data.constraints import BoxesKeepOut, keepout_disc, outside_discs
+from ndiv_data.constraints import BoxesKeepOut, keepout_disc, keepout_rows, outside_discs
 from ndiv_data.sim import xpbd_rod
 from ndiv_data.sim.xpbd_rod import RodParams
 from ndiv_data.tasks.base import StateField, Task
@@ -119,8 +119,7 @@ class RopeTask(Task):
         ok = np.isfinite(nxt).all(axis=1)
         pts = np.where(ok[:, None, None], pts, 0.0)
         ok &= np.abs(pts).max(axis=(1, 2)) <= p.half_extent - 0.5 * p.width
-        unique, inverse = np.unique(np.asarray(states, np.float32), axis=0, return_inverse=True)
-        discs = np.stack([self.keepout(s) for s in unique])[np.ravel(inverse)][:, None, :]
+        discs = keepout_rows(states, self.keepout)
         ok &= outside_discs(pts, discs, clearance=0.5 * p.width)
         ok &= xpbd_rod.segment_stretch(pts, p) <= MAX_STRETCH
         ok[ok] = ~xpbd_rod.self_contact(pts[ok], p)
