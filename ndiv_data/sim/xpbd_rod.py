@@ -25,7 +25,8 @@ share the batch.
 
 Two Warp layouts compute the same numbers: `env` (one thread per rope: the whole simulation in one
 launch, each rope leaving its loop when at rest) and `particle` (one thread per particle or bending
-constraint, a launch per colour per substep; the chain solve stays one thread per rope). On a CPU the
+constraint, a launch per colour per substep, in xpbd_rod_particle.py; the chain solve stays one thread
+per rope). On a CPU the
 first is faster (benchmarks/bench_rope.py), so it is the default. `simulate_numpy` is the same
 substep in float32 NumPy, vectorised over ropes: the reference for tests and benchmarks.
 """
@@ -219,64 +220,6 @@ def simulate_ropes(
     steps_taken[e] = taken
 
 
-# --- layout `particle`: one thread per particle (or bending constraint), a launch per colour -------
-@wp.kernel
-def predict(x: wp.array2d(dtype=wp.vec2), v: wp.array2d(dtype=wp.vec2), p: wp.array2d(dtype=wp.vec2),
-            active: wp.array(dtype=wp.int32), dt: float):
-    e, i = wp.tid()
-    if active[e] == 1:
-        p[e, i] = x[e, i] + v[e, i] * dt
-
-
-@wp.kernel
-def bend_colour(p: wp.array2d(dtype=wp.vec2), active: wp.array(dtype=wp.int32), colour: int, w: float,
-                bend_alpha: float):
-    e, j = wp.tid()
-    i = colour + 1 + 3 * j
-    if active[e] == 1 and i < p.shape[1] - 1:
-        lam = bend_delta(p[e, i - 1], p[e, i], p[e, i + 1], w, bend_alpha)
-        p[e, i - 1] = p[e, i - 1] + lam * w
-        p[e, i] = p[e, i] - lam * (2.0 * w)
-        p[e, i + 1] = p[e, i + 1] + lam * w
-
-
-@wp.kernel
-def stretch_chain(p: wp.array2d(dtype=wp.vec2), normal: wp.array2d(dtype=wp.vec2), upper: wp.array2d(dtype=float),
-                  rhs: wp.array2d(dtype=float), active: wp.array(dtype=wp.int32), w: float, rest: float,
-                  stretch_alpha: float):
-    e = wp.tid()  # the chain solve is sequential along a rope: one thread per rope in both layouts
-    if active[e] == 1:
-        solve_stretch(p, normal, upper, rhs, e, w, rest, stretch_alpha)
-
-
-@wp.kernel
-def friction_and_velocity(x: wp.array2d(dtype=wp.vec2), v: wp.array2d(dtype=wp.vec2), p: wp.array2d(dtype=wp.vec2),
-                          active: wp.array(dtype=wp.int32), static_reach: float, kinetic_step: float, keep: float,
-                          dt: float):
-    e, i = wp.tid()
-    if active[e] == 1:
-        moved = table_friction(x[e, i], p[e, i], static_reach, kinetic_step)
-        v[e, i] = (moved - x[e, i]) * (keep / dt)
-        x[e, i] = moved
-
-
-@wp.kernel
-def check_rest(v: wp.array2d(dtype=wp.vec2), active: wp.array(dtype=wp.int32), calm: wp.array(dtype=wp.int32),
-               steps_taken: wp.array(dtype=wp.int32), step: int, rest_speed: float, rest_steps: int):
-    e = wp.tid()
-    if active[e] == 1:
-        fastest = float(0.0)
-        for i in range(v.shape[1]):
-            fastest = wp.max(fastest, wp.length(v[e, i]))
-        if fastest < rest_speed:
-            calm[e] = calm[e] + 1
-        else:
-            calm[e] = 0
-        if calm[e] >= rest_steps:
-            active[e] = 0
-            steps_taken[e] = step + 1
-
-
 def _constants(params: RodParams) -> dict:
     dt = params.dt
     limit = params.gravity * dt * dt
@@ -320,23 +263,9 @@ def simulate_warp(states: np.ndarray, actions: np.ndarray, params: RodParams, de
             params.stretch_iterations, c["static_reach"], c["kinetic_step"], params.dt, c["keep"], max_steps,
             rest_speed, params.rest_steps, steps])
     elif layout == "particle":
-        active = wp.ones(n_env, dtype=wp.int32, device=device)
-        calm = wp.zeros(n_env, dtype=wp.int32, device=device)
-        for step in range(max_steps):
-            wp.launch(predict, dim=(n_env, n), inputs=[x, v, p, active, params.dt], device=device)
-            for colour in range(3):
-                wp.launch(bend_colour, dim=(n_env, n // 3), inputs=[p, active, colour, c["w"], c["bend_alpha"]],
-                          device=device)
-            for _ in range(params.stretch_iterations):
-                wp.launch(stretch_chain, dim=n_env, device=device,
-                          inputs=[p, normal, upper, rhs, active, c["w"], c["rest"], c["stretch_alpha"]])
-            wp.launch(friction_and_velocity, dim=(n_env, n), device=device,
-                      inputs=[x, v, p, active, c["static_reach"], c["kinetic_step"], c["keep"], params.dt])
-            wp.launch(check_rest, dim=n_env, inputs=[v, active, calm, steps, step, rest_speed, params.rest_steps],
-                      device=device)
-            # a rope at rest stays frozen, so stopping once all are at rest changes nothing
-            if step % 50 == 49 and not active.numpy().any():
-                break
+        from ndiv_data.sim.xpbd_rod_particle import run_particle_layout
+
+        run_particle_layout(x, v, p, normal, upper, rhs, steps, c, params, max_steps, rest_speed, device)
     else:
         raise ValueError(f"unknown layout {layout!r} (env or particle)")
     return x.numpy().reshape(n_env, 2 * n), steps.numpy()
