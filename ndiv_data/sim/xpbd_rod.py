@@ -26,9 +26,9 @@ share the batch.
 Two Warp layouts compute the same numbers: `env` (one thread per rope: the whole simulation in one
 launch, each rope leaving its loop when at rest) and `particle` (one thread per particle or bending
 constraint, a launch per colour per substep, in xpbd_rod_particle.py; the chain solve stays one thread
-per rope). On a CPU the
-first is faster (benchmarks/bench_rope.py), so it is the default. `simulate_numpy` is the same
-substep in float32 NumPy, vectorised over ropes: the reference for tests and benchmarks.
+per rope). On a CPU the first is faster (benchmarks/bench_rope.py), so it is the default.
+`simulate_numpy` is the same substep in float32 NumPy, vectorised over ropes: the reference for tests
+and benchmarks.
 """
 from __future__ import annotations
 
