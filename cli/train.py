@@ -1,6 +1,7 @@
 """ndiv-train: fit the state autoencoder, the ndiv cGAN (or a baseline) and the forward dynamics; sample."""
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -36,8 +37,12 @@ def fit(
     options = {"method": method, "seed": seed, "steps": steps, "ae_steps": ae_steps, "device": device}
     values |= {k: v for k, v in options.items() if v is not None} | parse_assignments(set_)
     plan = plan_run(data, out, resume, values, source=str(config) if config else "options")
-    console.print(f"{'resuming' if resume else 'training'} {plan.cfg.method} on {plan.data_path} -> {plan.run_dir}")
+    talk = os.environ.get("RANK", "0") == "0"  # under torchrun only rank 0 speaks
+    if talk:
+        console.print(f"{'resuming' if resume else 'training'} {plan.cfg.method} on {plan.data_path} -> {plan.run_dir}")
     result = train(plan, nproc=nproc, progress=not quiet)
+    if not talk:
+        return
     if result.steps == 0:
         console.print(f"{plan.run_dir} had already finished its {plan.cfg.total_steps} steps (raise --steps to go on)")
     console.print(f"done: {result.steps} steps in {result.seconds:.1f} s; run in {plan.run_dir} "

@@ -27,7 +27,7 @@ class TrainConfig:
     cpu_threads: int = 1  # torch intra-op threads on the CPU: these nets are small, threads cost more than they give
     # stage 1: state autoencoder; stage 2: generative model and forward dynamics, jointly
     ae_steps: int = 300
-    steps: int = 3000
+    steps: int = 4000
     state_encoder: str = "conv"  # conv: the state image; mlp: the low-dimensional state vector
     feature_dim: int = 16
     latent_dim: int = 4
@@ -36,8 +36,8 @@ class TrainConfig:
     states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
     samples_per_state: int = 32  # N latents (and N real actions) per state and step
     lr_ae: float = 1e-3
-    lr_g: float = 2e-4
-    lr_d: float = 2e-4
+    lr_g: float = 1e-3
+    lr_d: float = 1e-3
     lr_f: float = 1e-3
     beta1: float = 0.5  # Adam betas of G, D and the cVAE; beta1 decides collapse or not (docs/training.md)
     beta2: float = 0.999

@@ -69,10 +69,10 @@ class TrainedRun:
     # --- actions and outcomes -----------------------------------------------------------------
     @torch.no_grad()
     def sample_actions(self, states, images, n: int, z=None, rng=None) -> np.ndarray:
-        """(M, n, A) normalised actions; z (M, n, latent_dim) given or drawn from the prior with `rng`."""
+        """(M, n, A) normalised actions, clipped to [-1, 1]; z (M, n, latent_dim) given or drawn with `rng`."""
         feature = self.features(states, images)
         z = self.draw_latents(len(feature), n, rng) if z is None else np.asarray(z, np.float32)
-        out = [self.nets["gen"](feature, torch.as_tensor(z[:, i:i + CHUNK], device=self.device)).cpu().numpy()
+        out = [self.nets["gen"](feature, torch.as_tensor(z[:, i:i + CHUNK], device=self.device)).clamp(-1, 1).cpu().numpy()
                for i in range(0, z.shape[1], CHUNK)]
         return np.concatenate(out, axis=1)
 

@@ -34,7 +34,7 @@ def test_shapes_for_every_task(task, method, encoder):
     assert feature.shape == (m, 8)
     z = draw_latents(method, (m, n, 3), torch.Generator().manual_seed(0), "cpu")
     actions = nets["gen"](feature, z)
-    assert actions.shape == (m, n, sizes.action_dim) and actions.abs().max() <= 1
+    assert actions.shape == (m, n, sizes.action_dim) and torch.isfinite(actions).all()
     next_state, next_feature = nets["dyn"](feature, actions)
     assert next_state.shape == (m, n, sizes.state_dim)
     assert next_feature.shape == ((m, n, 8) if encoder == "conv" else (m, n, 0))

@@ -2,6 +2,8 @@
 
 Conv path for image states (uint8 HxWx3, any size >= 16), MLP path for low-dimensional state
 vectors (standardised by the trainer). Both expose encode(x) -> (B, feature_dim) and decode(f).
+Features are layer-normalised (zero mean, unit variance over their dims, no learned scale) so
+G, D and F see inputs of a fixed size whatever the encoder learnt.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ def tensor_to_images(x: torch.Tensor):
 class ConvAutoencoder(nn.Module):
     def __init__(self, image_size: int, feature_dim: int, width: int = 16):
         super().__init__()
-        self.image_size = image_size
+        self.image_size, self.feature_dim = image_size, feature_dim
         downs = max(1, int(math.log2(image_size // GRID)))
         layers, channels = [], 3
         for k in range(downs):
@@ -49,7 +51,7 @@ class ConvAutoencoder(nn.Module):
         self._channels = self.encoder_fc.in_features // (GRID * GRID)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        return self.encoder_fc(self.encoder_conv(x).flatten(1))
+        return F.layer_norm(self.encoder_fc(self.encoder_conv(x).flatten(1)), (self.feature_dim,))
 
     def decode(self, f: torch.Tensor) -> torch.Tensor:
         h = self.decoder_fc(f).view(len(f), self._channels, GRID, GRID)
@@ -65,11 +67,12 @@ class ConvAutoencoder(nn.Module):
 class MlpAutoencoder(nn.Module):
     def __init__(self, state_dim: int, feature_dim: int, hidden: int = 128):
         super().__init__()
+        self.feature_dim = feature_dim
         self.encoder = nn.Sequential(nn.Linear(state_dim, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, feature_dim))
         self.decoder = nn.Sequential(nn.Linear(feature_dim, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, state_dim))
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        return self.encoder(x)
+        return F.layer_norm(self.encoder(x), (self.feature_dim,))
 
     def decode(self, f: torch.Tensor) -> torch.Tensor:
         return self.decoder(f)

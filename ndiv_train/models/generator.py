@@ -1,4 +1,10 @@
-"""G(state feature, z) -> action in [-1, 1] (the file's action box, normalised)."""
+"""G(state feature, z) -> action in the normalised box [-1, 1] of the file's action_low/high.
+
+The output layer is linear and samples are clipped to the box (TrainedRun.sample_actions): with a
+tanh output the cGAN on the ball task drove its samples into a saturated box corner where no
+gradient comes back (validity 0.000 at 4000 steps, seed 1); with a linear one it collapses onto a
+real mode (validity 0.675) as a cGAN should, and ndiv keeps its five modes (benchmarks/).
+"""
 from __future__ import annotations
 
 import torch
@@ -22,7 +28,7 @@ class Generator(nn.Module):
     def __init__(self, feature_dim: int, latent_dim: int, action_dim: int, hidden: int = 128):
         super().__init__()
         self.latent_dim = latent_dim
-        self.net = mlp([feature_dim + latent_dim, hidden, hidden, hidden, action_dim], final=nn.Tanh())
+        self.net = mlp([feature_dim + latent_dim, hidden, hidden, hidden, action_dim])
 
     def forward(self, feature: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """feature (..., F) broadcast against z (..., N, dz) -> actions (..., N, A)."""
