@@ -81,6 +81,12 @@ def generate(log: Log, out: Path, task: str, cfg: dict) -> Path:
     return folder
 
 
+def threads_env(threads: int) -> dict:
+    """Parallel jobs share the cores: each child's BLAS/OpenMP pools get cores // jobs threads."""
+    return dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads),
+                OPENBLAS_NUM_THREADS=str(threads))
+
+
 def fit(log: Log, data: Path, run: Path, method: str, seed: int, cfg: dict, threads: int) -> None:
     argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
             "--out", str(run), "--quiet"]
@@ -88,11 +94,10 @@ def fit(log: Log, data: Path, run: Path, method: str, seed: int, cfg: dict, thre
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
     if (run / "config.json").exists():
         argv.append("--resume")  # finishes an interrupted run; a finished one returns at once
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
-    log.run(f"fit {run.name}", argv, env)
+    log.run(f"fit {run.name}", argv, threads_env(threads))
 
 
-def evaluate(log: Log, data: Path, run: Path, cfg: dict) -> None:
+def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
     done = run / "eval.json"
     newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
     if done.exists() and done.stat().st_mtime > newest and "resimulated" in json.loads(done.read_text()):
@@ -100,9 +105,9 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict) -> None:
     argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(data / "dense.h5"),
             "--out", str(run / "eval.json")]
     argv += ["--n", str(cfg["n_eval"])] if cfg["n_eval"] else []
-    log.run(f"evaluate {run.name}", argv)
+    log.run(f"evaluate {run.name}", argv, threads_env(threads))
     log.run(f"resimulate {run.name}", [sys.executable, str(HERE / "resimulate.py"), str(run / "eval.json"),
-                                        "--max-actions", str(cfg["resim_actions"])])
+                                        "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
 
 
 def main(argv=None) -> int:
@@ -134,8 +139,7 @@ def main(argv=None) -> int:
     threads = max(1, (os.cpu_count() or 1) // args.jobs)
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(lambda r: fit(log, folders[r[0]], r[1], r[2], r[3], cfg, threads), runs))
-    for task, run, _, _ in runs:
-        evaluate(log, folders[task], run, cfg)
+        list(pool.map(lambda r: evaluate(log, folders[r[0]], r[1], cfg, threads), runs))
     log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], "--out", str(out / "report")])
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
     log.save()
