@@ -82,7 +82,7 @@ def test_sliced_wasserstein_closed_forms_and_pot():
 
 
 def test_one_dimensional_w2_of_unequal_samples_matches_pot():
-    ot = pytest.importorskip("ot")  # POT: a test-only reference implementation
+    import ot  # POT (dev extra): an independent reference implementation
     rng = np.random.default_rng(6)
     u, v = rng.standard_normal(700), rng.normal(0.3, 2.0, 450)  # unequal sizes
     w2_squared = ot.wasserstein_1d(u, v, p=2)
