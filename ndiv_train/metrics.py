@@ -103,15 +103,19 @@ def _kth_neighbour_radius(points: np.ndarray, k: int) -> np.ndarray:
     return distances[:, k]
 
 
-def _ball_counts(queries: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """For each query point, how many balls B(centers_i, radii_i) contain it (chunked brute force)."""
-    counts = np.empty(len(queries), np.int64)
+def _ball_counts(queries: np.ndarray, centers: np.ndarray, *radii: np.ndarray) -> list[np.ndarray]:
+    """Per radii array: for each query, how many balls B(centers_i, radii_i) contain it.
+
+    Chunked brute force; one distance pass serves every radii array (the costly part at n = 10,000).
+    """
+    counts = [np.empty(len(queries), np.int64) for _ in radii]
     c2 = (centers ** 2).sum(1)
-    r2 = radii ** 2
+    r2 = [r[None] ** 2 + 1e-12 for r in radii]
     for start in range(0, len(queries), DISTANCE_CHUNK):
         q = queries[start:start + DISTANCE_CHUNK]
         d2 = (q ** 2).sum(1)[:, None] + c2[None] - 2.0 * q @ centers.T
-        counts[start:start + len(q)] = (d2 <= r2[None] + 1e-12).sum(1)
+        for out, bound in zip(counts, r2):
+            out[start:start + len(q)] = (d2 <= bound).sum(1)
     return counts
 
 
@@ -121,7 +125,7 @@ def coverage_density(real, fake, k: int = 5) -> tuple[float, float]:
     from scipy.spatial import cKDTree
 
     radii = _kth_neighbour_radius(real, k)
-    density = _ball_counts(fake, real, radii).sum() / (k * len(fake))
+    density = _ball_counts(fake, real, radii)[0].sum() / (k * len(fake))
     nearest_fake, _ = cKDTree(fake).query(real, k=1)
     coverage = float((nearest_fake <= radii + 1e-12).mean())
     return coverage, float(density)
@@ -130,9 +134,23 @@ def coverage_density(real, fake, k: int = 5) -> tuple[float, float]:
 def precision_recall(real, fake, k: int = 3) -> tuple[float, float]:
     """(precision, recall) of Kynkaanniemi et al. 2019: each side inside the other's k-NN manifold."""
     real, fake = _as_2d(real), _as_2d(fake)
-    precision = (_ball_counts(fake, real, _kth_neighbour_radius(real, k)) > 0).mean()
-    recall = (_ball_counts(real, fake, _kth_neighbour_radius(fake, k)) > 0).mean()
+    precision = (_ball_counts(fake, real, _kth_neighbour_radius(real, k))[0] > 0).mean()
+    recall = (_ball_counts(real, fake, _kth_neighbour_radius(fake, k))[0] > 0).mean()
     return float(precision), float(recall)
+
+
+def manifold_scores(real, fake, k_density: int = 5, k_precision: int = 3) -> dict:
+    """coverage_density and precision_recall together, sharing the real-ball distance pass."""
+    real, fake = _as_2d(real), _as_2d(fake)
+    from scipy.spatial import cKDTree
+
+    r_density, r_precision = _kth_neighbour_radius(real, k_density), _kth_neighbour_radius(real, k_precision)
+    in_density, in_precision = _ball_counts(fake, real, r_density, r_precision)
+    nearest_fake, _ = cKDTree(fake).query(real, k=1)
+    recall = (_ball_counts(real, fake, _kth_neighbour_radius(fake, k_precision))[0] > 0).mean()
+    return {"coverage": float((nearest_fake <= r_density + 1e-12).mean()),
+            "density": float(in_density.sum() / (k_density * len(fake))),
+            "precision": float((in_precision > 0).mean()), "recall": float(recall)}
 
 
 def validity(labels: np.ndarray) -> float:

@@ -51,15 +51,13 @@ def score_actions(actions: np.ndarray, state: StateTruth, truth: Truth) -> dict:
     """Action-space scores of normalised actions (n, A) against the state's truth half."""
     actions = np.asarray(actions, np.float64)
     labels = state.region.component(truth.denormalize(actions))
-    coverage, density = metrics.coverage_density(state.actions, actions)
-    precision, recall = metrics.precision_recall(state.actions, actions)
     modes, hit = metrics.mode_coverage(labels, state.labels, state.region.num_components)
     return {
         "fd": metrics.frechet_distance(actions, state.actions),
         "sw": metrics.sliced_wasserstein(actions, state.actions),
         "jsd": metrics.jensen_shannon(actions, state.actions, -1.0, 1.0, JSD_BINS),
         "validity": metrics.validity(labels),
-        "coverage": coverage, "density": density, "precision": precision, "recall": recall,
+        **metrics.manifold_scores(state.actions, actions),
         "modes": modes, "modes_hit": hit, "num_modes": state.region.num_components,
     }
 

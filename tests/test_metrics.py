@@ -104,6 +104,8 @@ def test_coverage_density_precision_recall_match_their_definitions():
     precision, recall = metrics.precision_recall(real, fake, k=3)
     assert precision == pytest.approx(_naive_balls(fake, real, 3).any(axis=1).mean())
     assert recall == pytest.approx(_naive_balls(real, fake, 3).any(axis=1).mean())
+    together = metrics.manifold_scores(real, fake)
+    assert together == {"coverage": coverage, "density": density, "precision": precision, "recall": recall}
     far = real + 100.0
     assert metrics.coverage_density(real, far) == (0.0, 0.0)
     assert metrics.precision_recall(real, far) == (0.0, 0.0)
