@@ -114,3 +114,13 @@ def test_resimulation_adds_outcome_scores_and_a_small_error_for_a_faithful_model
     assert rows["perfect"]["resim_error"] < 0.2
     assert rows["uniform"]["resim_jsd"] > 3 * rows["oracle"]["resim_jsd"]
     assert evaluate.read_eval(path)["resimulated"]["max_actions"] == 500
+
+
+def test_evaluation_modules_never_import_warp():
+    import subprocess
+    import sys
+
+    code = ("import sys; import ndiv_train.metrics, ndiv_train.references, ndiv_train.scoring, ndiv_train.evaluate, "
+            "ndiv_train.run_sampler, ndiv_train.report, ndiv_train.figures; "
+            "sys.exit('warp' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
