@@ -32,8 +32,8 @@ SWEEP = [  # (label, config overrides)
     ("vae default", {"method": "vae"}),
     ("ndiv lambda=1", {"method": "ndiv", "ndiv_lambda": 1.0}),
     ("ndiv lambda=100", {"method": "ndiv", "ndiv_lambda": 100.0}),
-    ("ndiv beta1=0", {"method": "ndiv", "beta1": 0.0}),
-    ("gan beta1=0", {"method": "gan", "beta1": 0.0}),
+    ("ndiv beta1=0.5", {"method": "ndiv", "beta1": 0.5}),
+    ("gan beta1=0.5", {"method": "gan", "beta1": 0.5}),
 ]
 
 

@@ -39,7 +39,7 @@ class TrainConfig:
     lr_g: float = 1e-3
     lr_d: float = 1e-3
     lr_f: float = 1e-3
-    beta1: float = 0.5  # Adam betas of G, D and the cVAE; beta1 decides collapse or not (docs/training.md)
+    beta1: float = 0.0  # Adam betas of G, D and the cVAE; at 0.5 the ball cGAN's D died (docs/training.md)
     beta2: float = 0.999
     ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss
     ndiv_alpha: float = 0.8
