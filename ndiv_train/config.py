@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -123,6 +122,17 @@ def parse_assignments(items: list[str]) -> dict:
     return out
 
 
+def _toml():
+    try:
+        import tomllib  # Python 3.11+
+    except ImportError:  # Python 3.10: the same parser as the tomli package, if installed
+        try:
+            import tomli as tomllib
+        except ImportError:
+            raise NdivError("TOML config files need Python 3.11 or the tomli package: use a .json file") from None
+    return tomllib
+
+
 def load_config_file(path) -> dict:
     """Field values from a .json or .toml file (a flat table; a [train] table is accepted too)."""
     path = Path(path)
@@ -130,12 +140,12 @@ def load_config_file(path) -> dict:
         raise NdivError(f"no such config file: {path}")
     try:
         if path.suffix == ".toml":
-            body = tomllib.loads(path.read_text())
+            body = _toml().loads(path.read_text())
         elif path.suffix == ".json":
             body = json.loads(path.read_text())
         else:
             raise NdivError(f"config file {path} must end in .json or .toml")
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, UnicodeDecodeError) as exc:  # TOMLDecodeError and JSONDecodeError are ValueErrors
         raise NdivError(f"config file {path} does not parse ({str(exc).splitlines()[0]})") from None
     if isinstance(body, dict) and isinstance(body.get("train"), dict) and len(body) == 1:
         body = body["train"]

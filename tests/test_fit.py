@@ -109,6 +109,8 @@ def test_bad_input_is_one_line_and_exit_1(tiny, tmp_path, capsys):
     foreign.write_text("not hdf5")
     toml = tmp_path / "c.toml"
     toml.write_text("ndiv_lamda = 3\n")
+    broken = tmp_path / "b.toml"
+    broken.write_text("steps = \n")
     out = ["--out", tmp_path / "r"]
     cases = {
         "dense evaluation file": ["fit", "--data", tiny.parent / "dense.h5", *out],
@@ -116,6 +118,7 @@ def test_bad_input_is_one_line_and_exit_1(tiny, tmp_path, capsys):
         "not an HDF5 file": ["fit", "--data", foreign, *out],
         "unknown method 'gen'": ["fit", "--data", tiny, "--method", "gen", *out],
         "did you mean 'ndiv_lambda'": ["fit", "--data", tiny, "--config", toml, *out],
+        "does not parse": ["fit", "--data", tiny, "--config", broken, *out],
         "unknown config field 'lr'": ["fit", "--data", tiny, "--set", "lr=1", *out],
         "hidden must be a int": ["fit", "--data", tiny, "--set", "hidden=big", *out],
         "--resume needs --out": ["fit", "--data", tiny, "--resume"],
