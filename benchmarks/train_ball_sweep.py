@@ -30,6 +30,7 @@ SWEEP = [  # (label, config overrides)
     ("ndiv default", {"method": "ndiv"}),
     ("gan default", {"method": "gan"}),
     ("vae default", {"method": "vae"}),
+    ("msgan default", {"method": "msgan"}),
     ("ndiv lambda=1", {"method": "ndiv", "ndiv_lambda": 1.0}),
     ("ndiv lambda=100", {"method": "ndiv", "ndiv_lambda": 100.0}),
     ("ndiv beta1=0.5", {"method": "ndiv", "beta1": 0.5}),
@@ -55,7 +56,7 @@ def score(run_dir: Path, dense: Path, n: int = 5000) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--data", type=Path, default=Path("data/ball"))
-    parser.add_argument("--quick", action="store_true", help="only the three defaults")
+    parser.add_argument("--quick", action="store_true", help="only the four methods at their defaults")
     parser.add_argument("--seeds", type=int, default=1)
     args = parser.parse_args()
     if not (args.data / "sparse.h5").exists():
@@ -63,7 +64,7 @@ def main() -> None:
         generate(GenerateRequest("ball", args.data, n=600))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for label, values in (SWEEP[:3] if args.quick else SWEEP):
+        for label, values in (SWEEP[:4] if args.quick else SWEEP):
             for seed in range(args.seeds):
                 out = Path(tmp) / f"{label.replace(' ', '_')}_{seed}"
                 plan = plan_run(args.data / "sparse.h5", out, False, values | {"seed": seed})

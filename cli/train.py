@@ -16,7 +16,7 @@ app = new_app("Train ndiv models on a sparse.h5 dataset and sample actions from 
 @app.command()
 def fit(
     data: Optional[Path] = typer.Option(None, help="Training file (default: the one data/*/sparse.h5)."),
-    method: Optional[str] = typer.Option(None, help="ndiv | gan | vae (default: ndiv, or the config file's)."),
+    method: Optional[str] = typer.Option(None, help="ndiv | gan | vae | msgan (default: ndiv, or the config file's)."),
     out: Optional[Path] = typer.Option(None, help="Run folder (default: runs/TASK-METHOD-sSEED)."),
     config: Optional[Path] = typer.Option(None, help="A .json or .toml file of config fields."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation, batches and latents."),

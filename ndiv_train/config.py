@@ -14,13 +14,13 @@ from pathlib import Path
 
 from ndiv_data.errors import NdivError
 
-METHODS = ("ndiv", "gan", "vae")
+METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
 
 
 @dataclass
 class TrainConfig:
-    method: str = "ndiv"  # ndiv | gan (ndiv without the ndiv term) | vae (conditional VAE)
+    method: str = "ndiv"  # ndiv | gan (ndiv without the ndiv term) | vae (conditional VAE) | msgan (mode seeking)
     seed: int = 0
     device: str = "cpu"
     cpu_threads: int = 1  # torch intra-op threads on the CPU: these nets are small, threads cost more than they give
@@ -42,6 +42,7 @@ class TrainConfig:
     beta2: float = 0.999
     ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss
     ndiv_alpha: float = 0.8
+    ms_lambda: float = 1.0  # msgan: weight of the mode-seeking term (Mao et al. use 1)
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
@@ -63,7 +64,7 @@ class TrainConfig:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
-        for name in ("ae_steps", "steps", "seed", "ndiv_lambda", "kl_weight"):
+        for name in ("ae_steps", "steps", "seed", "ndiv_lambda", "ms_lambda", "kl_weight"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

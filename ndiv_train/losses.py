@@ -38,6 +38,17 @@ def ndiv_loss(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Ten
     return hinge.sum((-2, -1)).div(n * n - n).mean()
 
 
+def mode_seeking_loss(z: torch.Tensor, a: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
+    """MSGAN (Mao et al., CVPR 2019): 1 / (mean |a_1 - a_2| / mean |z_1 - z_2| + eps), pairing the
+    first half of each state's N samples with the second half (N even; an odd last sample is unused)."""
+    half = z.shape[-2] // 2
+    if half < 1:
+        raise ValueError(f"mode_seeking_loss needs N >= 2 samples, got {tuple(z.shape)}")
+    da = (a[..., :half, :] - a[..., half:2 * half, :]).abs().mean(-1)
+    dz = (z[..., :half, :] - z[..., half:2 * half, :]).abs().mean(-1)
+    return (1.0 / ((da / dz.clamp_min(eps)).mean() + eps))
+
+
 def d_hinge_loss(real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
     """E[relu(1 - D(real|s))] + E[relu(1 + D(G(s,z)|s))] (seed eq. 4)."""
     return F.relu(1.0 - real_scores).mean() + F.relu(1.0 + fake_scores).mean()

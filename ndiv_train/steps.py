@@ -29,7 +29,8 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
 
 
 def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
-    """One D update then one G update on the same generated actions; ndiv adds lambda * ndiv_loss."""
+    """One D update then one G update on the same generated actions; ndiv adds lambda * ndiv_loss,
+    msgan ms_lambda * mode_seeking_loss (both within each state's group of N)."""
     k, state_rows = data.draw_states(cfg.states_per_step, gen)
     rows = data.draw_rows(k, cfg.samples_per_state, gen)
     feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
@@ -49,6 +50,10 @@ def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
         nd = losses.ndiv_loss(z, fake, cfg.ndiv_alpha)
         g_loss = g_adv + cfg.ndiv_lambda * nd
         out["ndiv"] = nd.detach()
+    elif cfg.method == "msgan":
+        ms = losses.mode_seeking_loss(z, fake)
+        g_loss = g_adv + cfg.ms_lambda * ms
+        out["ms"] = ms.detach()
     opts["gen"].zero_grad(set_to_none=True)
     g_loss.backward()
     opts["gen"].step()

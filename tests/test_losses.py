@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from ndiv_train.losses import (d_hinge_loss, g_hinge_loss, kl_standard_normal, l2_loss, ndiv_loss,
-                               pairwise_distance, row_normalized, vae_loss)
+from ndiv_train.losses import (d_hinge_loss, g_hinge_loss, kl_standard_normal, l2_loss, mode_seeking_loss,
+                               ndiv_loss, pairwise_distance, row_normalized, vae_loss)
 
 
 def test_pairwise_distance_values():
@@ -104,3 +104,10 @@ def test_kl_and_reconstruction_hand_computed():
 def test_ndiv_loss_rejects_a_single_sample():
     with pytest.raises(ValueError):
         ndiv_loss(torch.rand(1, 2), torch.rand(1, 2))
+
+
+def test_mode_seeking_loss_hand_computed():
+    # pairs (0, 2) and (1, 3): |da| = 1 and 3 over |dz| = 0.5 and 0.5 -> ratios 2 and 6, mean 4
+    z = torch.tensor([[0.0], [0.5], [0.5], [1.0]])
+    a = torch.tensor([[0.0], [0.0], [1.0], [3.0]])
+    assert mode_seeking_loss(z, a, eps=0.0).item() == pytest.approx(0.25)

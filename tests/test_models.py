@@ -19,7 +19,7 @@ def task_sizes():
 
 
 @pytest.mark.parametrize("task", sorted(task_sizes()))
-@pytest.mark.parametrize("method", ["ndiv", "gan", "vae"])
+@pytest.mark.parametrize("method", ["ndiv", "gan", "vae", "msgan"])
 @pytest.mark.parametrize("encoder", ["conv", "mlp"])
 def test_shapes_for_every_task(task, method, encoder):
     sizes = task_sizes()[task]
