@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 PIP := $(BIN)/pip install --disable-pip-version-check -q -c constraints.txt
 TASK ?= ball
 
-.PHONY: install install-test demo test bench clean
+.PHONY: install install-test demo test bench reproduce reproduce-quick clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,12 +24,21 @@ install: $(VENV)/.core
 
 install-test: $(VENV)/.test
 
-## set up, then the main job on the default task: generate -> inspect -> preview
+## set up, then the main job on the default task: generate -> inspect -> preview -> fit -> evaluate -> report
 demo: install
 	$(BIN)/ndiv-data generate $(TASK)
 	$(BIN)/ndiv-data info data/$(TASK)/sparse.h5
 	$(BIN)/ndiv-data validate data/$(TASK)/dense.h5
 	$(BIN)/ndiv-data preview data/$(TASK)/dense.h5 --out data/$(TASK)/preview.png
+	$(BIN)/python scripts/reproduce.py --quick
+	@echo "main job done: data in data/$(TASK)/, runs and report in runs/reproduce-quick/ (report/table1.md)"
+
+## Table 1 and Figures 2-3: every task x {vae, gan, ndiv} x 3 seeds (see docs/results.md)
+reproduce: install
+	$(BIN)/python scripts/reproduce.py
+
+reproduce-quick: install
+	$(BIN)/python scripts/reproduce.py --quick
 
 ## the test suite (installs the optional loader frameworks it exercises)
 test: install-test
