@@ -7,21 +7,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
 
+from timing import best_time  # benchmarks/timing.py, beside this script
+
 from ndiv_data.sim.planar_ball import BallParams, simulate_numpy, simulate_warp
 from ndiv_data.tasks import get_task
-
-
-def best_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:

@@ -14,17 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from timing import best_time  # benchmarks/timing.py, beside this script
+
 from ndiv_data.sim import xpbd_rod
 from ndiv_data.tasks import get_task
-
-
-def best_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def sim_rows(sizes, substeps: int, repeats: int) -> list[dict]:

@@ -75,6 +75,14 @@ def arrow(img: np.ndarray, tail_px: np.ndarray, head_px: np.ndarray, rgb, thickn
                     thickness, cv2.LINE_AA, SHIFT, 0.25)
 
 
+def arrows(img: np.ndarray, tails: np.ndarray, heads: np.ndarray, view_half: float, colors) -> np.ndarray:
+    """Arrows from world points `tails` to `heads` (n, 2) m, one colour each, drawn onto `img`."""
+    size = img.shape[0]
+    for tail, head, rgb in zip(world_to_pixel(tails, view_half, size), world_to_pixel(heads, view_half, size), colors):
+        arrow(img, tail, head, tuple(int(c) for c in rgb))
+    return img
+
+
 def scatter_panel(points: np.ndarray, low, high, size: int = 256, colors=None, title: str = "",
                   labels: tuple[str, str] = ("", "")) -> np.ndarray:
     """A 2-D scatter of `points` (n, 2) over the box [low, high], as an RGB image."""

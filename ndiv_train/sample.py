@@ -14,7 +14,6 @@ Everything runs under torch.no_grad in eval mode; `rng` is a numpy Generator or 
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np

@@ -63,11 +63,6 @@ class BallTask(Task):
 
     def draw_actions(self, image: np.ndarray, state: np.ndarray, actions: np.ndarray, colors) -> np.ndarray:
         """Pushes as arrows from the ball, length proportional to the impulse."""
-        img = image.copy()
-        view, size = self.view_half(), image.shape[0]
-        tail = render.world_to_pixel(state[:2], view, size)
         scale = 0.9 * self.params.half_extent / float(self.action_high.max())
-        heads = render.world_to_pixel(state[:2] + np.asarray(actions)[:, :2] * scale, view, size)
-        for head, rgb in zip(heads, colors):
-            render.arrow(img, tail, head, tuple(int(c) for c in rgb))
-        return img
+        tails = np.repeat(np.asarray(state[:2], np.float64)[None], len(actions), axis=0)
+        return render.arrows(image.copy(), tails, tails + np.asarray(actions)[:, :2] * scale, self.view_half(), colors)

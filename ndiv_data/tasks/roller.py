@@ -128,7 +128,6 @@ class RollerTask(Task):
         actions = np.asarray(actions, np.float64)
         if len(actions) == 0:
             return img
-        view, size = self.view_half(), image.shape[0]
         theta = float(state[2])
         axis = np.array([np.cos(theta), np.sin(theta)])
         normal = np.array([-axis[1], axis[0]])
@@ -136,8 +135,4 @@ class RollerTask(Task):
         angle = actions[:, 2:3]
         direction = np.cos(angle) * normal + np.sin(angle) * axis
         length = 0.3 * self.params.half_extent * actions[:, 3:4] / self.action_high[3]
-        tails = render.world_to_pixel(point - direction * length, view, size)
-        heads = render.world_to_pixel(point, view, size)
-        for tail, head, rgb in zip(tails, heads, colors):
-            render.arrow(img, tail, head, tuple(int(c) for c in rgb))
-        return img
+        return render.arrows(img, point - direction * length, point, self.view_half(), colors)

@@ -154,13 +154,8 @@ class RopeTask(Task):
         actions = np.asarray(actions, np.float64)
         if len(actions) == 0:
             return img
-        view, size = self.view_half(), image.shape[0]
         states = np.repeat(np.asarray(state)[None], len(actions), axis=0)
         contact, _, _ = xpbd_rod.contact_frame(states, actions[:, 0], self.params)
         direction = xpbd_rod.push_direction(states, actions, self.params)
         length = 0.25 * self.params.half_extent * actions[:, 2:3] / self.action_high[2]
-        tails = render.world_to_pixel(contact - direction * length, view, size)
-        heads = render.world_to_pixel(contact, view, size)
-        for tail, head, rgb in zip(tails, heads, colors):
-            render.arrow(img, tail, head, tuple(int(c) for c in rgb))
-        return img
+        return render.arrows(img, contact - direction * length, contact, self.view_half(), colors)
