@@ -119,9 +119,10 @@ def job_for(req: GenerateRequest, kind: str) -> Job:
     return Job(req.task, dict(req.task_overrides), kind, req.seed, req.image_size, req.device)
 
 
-def build_kind(req: GenerateRequest, kind: str, progress=None) -> tuple[dict, dict, dict]:
-    """(attrs, arrays, group_attrs) of one file."""
+def build_kind(req: GenerateRequest, kind: str, progress_factory=None) -> tuple[dict, dict, dict]:
+    """(attrs, arrays, group_attrs) of one file; `progress_factory(kind, rows)` makes a per-chunk callback."""
     plan = plan_kind(req, kind)
+    progress = progress_factory(kind, plan.total) if progress_factory else None
     rows = run_parallel(job_for(req, kind), plan.units, req.workers, progress)
     return assemble_kind(req, plan, rows)
 
@@ -176,8 +177,7 @@ def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
             written.append(generate_shard(req, kind, progress_factory))
             continue
         path = Path(req.out) / f"{kind}.h5"
-        progress = progress_factory(kind, expected_rows(req, kind)) if progress_factory else None
-        attrs, arrays, group_attrs = build_kind(req, kind, progress)
+        attrs, arrays, group_attrs = build_kind(req, kind, progress_factory)
         written.append(write_dataset(path, attrs, arrays, group_attrs))
     return written
 
@@ -201,10 +201,3 @@ def shard_bounds(num_units: int, index: int, count: int) -> tuple[int, int]:
     """Shard `index` of `count`: a contiguous range of the work units (some are empty if count > num_units)."""
     return index * num_units // count, (index + 1) * num_units // count
 
-
-def expected_rows(req: GenerateRequest, kind: str) -> int:
-    task = get_task(req.task, **req.task_overrides)
-    if kind == "sparse":
-        return req.n
-    n_test = 1 if task.fixed_state else (req.test_states or task.default_test_states)
-    return req.dense_n * n_test
