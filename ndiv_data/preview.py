@@ -13,8 +13,7 @@ ARROWS_PER_STATE = 60
 def component_colors(component: np.ndarray | None, n: int) -> np.ndarray:
     if component is None:
         return np.tile(np.array([[0, 90, 200]], np.uint8), (n, 1))
-    palette = np.array(render.PALETTE, np.uint8)
-    return palette[np.asarray(component) % len(palette)]
+    return render.component_colors(component)
 
 
 def action_panels(normalized: np.ndarray, colors: np.ndarray, names) -> list[np.ndarray]:

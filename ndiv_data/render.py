@@ -19,6 +19,16 @@ PALETTE = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30
            (70, 240, 240), (240, 50, 230), (170, 110, 40), (128, 128, 0), (0, 0, 128)]
 
 
+INVALID_RGB = (0, 0, 0)
+
+
+def component_colors(labels: np.ndarray) -> np.ndarray:
+    """(n, 3) uint8: a palette colour per valid-set component label, INVALID_RGB for -1 (outside)."""
+    labels = np.asarray(labels)
+    palette = np.asarray(PALETTE, np.uint8)
+    return np.where((labels >= 0)[:, None], palette[np.maximum(labels, 0) % len(palette)], INVALID_RGB).astype(np.uint8)
+
+
 def world_to_pixel(xy: np.ndarray, view_half: float, size: int) -> np.ndarray:
     """Metres (..., 2) -> fixed-point pixel coordinates (..., 2) int32 for OpenCV's shift drawing."""
     xy = np.asarray(xy, dtype=np.float64)

@@ -23,7 +23,6 @@ from ndiv_train.references import StateFrame
 
 PANEL = 256
 ARROWS = 40
-INVALID_RGB = (0, 0, 0)
 
 DRAW_CHILD = """
 import json, sys
@@ -42,9 +41,7 @@ np.savez(args["out"], **out)
 
 
 def _component_colors(region, actions: np.ndarray) -> np.ndarray:
-    labels = region.component(actions)
-    palette = np.asarray(render.PALETTE, np.uint8)
-    return np.where((labels >= 0)[:, None], palette[np.maximum(labels, 0) % len(palette)], INVALID_RGB).astype(np.uint8)
+    return render.component_colors(region.component(actions))
 
 
 def _first_evals(evals: list[dict], task: str) -> dict:
