@@ -16,6 +16,7 @@ from ndiv_data.errors import NdivError
 
 METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
+LR_DECAYS = ("none", "linear")
 
 
 @dataclass
@@ -29,7 +30,8 @@ class TrainConfig:
     steps: int = 4000
     state_encoder: str = "conv"  # conv: the state image; mlp: the low-dimensional state vector
     feature_dim: int = 16
-    latent_dim: int = 4
+    latent_dim: int = 4  # continuous latent dims: U(0,1) for the GANs, N(0, I) for the cVAE
+    latent_codes: int = 0  # K > 0 appends a one-hot code drawn uniformly from K (a discrete latent part; GANs only)
     hidden: int = 128
     ae_batch: int = 32
     states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
@@ -38,6 +40,9 @@ class TrainConfig:
     lr_g: float = 1e-3
     lr_d: float = 1e-3
     lr_f: float = 1e-3
+    lr_decay: str = "none"  # none | linear: the lr of G, D and F falls linearly to 0 over stage 2
+    d_steps: int = 1  # discriminator updates per generator update (ndiv, gan, msgan)
+    ema: float = 0.0  # > 0: sample from an exponential moving average of G's weights with this decay
     beta1: float = 0.0  # Adam betas of G, D and the cVAE; at 0.5 the ball cGAN's D died (docs/training.md)
     beta2: float = 0.999
     ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss
@@ -52,19 +57,41 @@ class TrainConfig:
     def total_steps(self) -> int:
         return self.ae_steps + self.steps
 
+    @property
+    def latent_width(self) -> int:
+        """G's latent input: latent_dim continuous dims, then latent_codes one-hot dims."""
+        return self.latent_dim + self.latent_codes
+
+    @property
+    def label(self) -> str:
+        """The run's row in evaluation tables: the method, marked when its latent has a discrete part."""
+        return f"{self.method}+codes" if self.latent_codes else self.method
+
+    def lr_factor(self, step: int) -> float:
+        """Multiplier of lr_g, lr_d and lr_f at 0-based global `step` (1 during stage 1)."""
+        if self.lr_decay == "none" or step < self.ae_steps or self.steps == 0:
+            return 1.0
+        return 1.0 - (step - self.ae_steps) / self.steps
+
     def check(self) -> "TrainConfig":
         if self.method not in METHODS:
             raise NdivError(f"unknown method {self.method!r} (choose one of {', '.join(METHODS)})")
         if self.state_encoder not in STATE_ENCODERS:
             raise NdivError(f"unknown state_encoder {self.state_encoder!r} (choose one of {', '.join(STATE_ENCODERS)})")
+        if self.lr_decay not in LR_DECAYS:
+            raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
+        if self.latent_codes and self.method == "vae":
+            raise NdivError("latent_codes is for the GAN methods: the cVAE's posterior is a Gaussian (set latent_codes=0)")
+        if not 0 <= self.ema < 1:
+            raise NdivError(f"ema must lie in [0, 1), got {self.ema}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise NdivError(f"unknown device {self.device!r} (use cpu or cuda)")
         positive = ("cpu_threads", "feature_dim", "latent_dim", "hidden", "ae_batch", "states_per_step", "checkpoint_every",
-                    "keep_checkpoints", "log_every", "lr_ae", "lr_g", "lr_d", "lr_f")
+                    "keep_checkpoints", "log_every", "d_steps", "lr_ae", "lr_g", "lr_d", "lr_f")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
-        for name in ("ae_steps", "steps", "seed", "ndiv_lambda", "ms_lambda", "kl_weight"):
+        for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

@@ -15,7 +15,7 @@ from ndiv_data.errors import NdivError
 from ndiv_train import distributed as ddp
 from ndiv_train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
 from ndiv_train.data import TrainingData
-from ndiv_train.models import Sizes, build_models
+from ndiv_train.models import TRAINED, Sizes, build_models, update_ema
 from ndiv_train.runlog import CsvLog, format_losses, progress_bar
 from ndiv_train.runs import RunPlan, write_run_files
 from ndiv_train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
@@ -42,6 +42,15 @@ def make_optimizers(cfg, nets) -> dict:
     if "disc" in nets:
         opts["disc"] = torch.optim.Adam(nets["disc"].parameters(), lr=cfg.lr_d, betas=gan_betas)
     return opts
+
+
+def set_lr(cfg, opts, factor: float) -> None:
+    """lr_g, lr_d, lr_f times `factor` (the lr_decay schedule; stateless, so a resume continues it)."""
+    base = {"gen": cfg.lr_g, "disc": cfg.lr_d, "dyn": cfg.lr_f}
+    for name, lr in base.items():
+        if name in opts:
+            for group in opts[name].param_groups:
+                group["lr"] = lr * factor
 
 
 def payload(cfg, data, nets, opts, rng_states, elapsed: float) -> dict:
@@ -71,7 +80,7 @@ def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
             raise NdivError(f"{last} was written by {len(saved['rng'])} processes; resume it with --nproc {len(saved['rng'])}")
         gen.set_state(saved["rng"][ctx.rank])
         start, elapsed = int(saved["step"]), float(saved["elapsed_s"])
-    trained = {name: ddp.wrap(net, ctx) for name, net in nets.items()}
+    trained = {name: ddp.wrap(net, ctx) for name, net in nets.items() if name in TRAINED}
     log = CsvLog(plan.run_dir / "metrics.csv", start if plan.resume else None) if ctx.is_main else None
     feats, losses, t0 = None, {}, time.perf_counter() - elapsed
     with progress_bar(progress and ctx.is_main) as bar:
@@ -83,9 +92,12 @@ def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
                 if feats is None:  # stage boundary, or a resume inside stage 2: same encoder, same features
                     feats = cache_features(cfg, data, unwrap(nets["ae"]))
                 stage = cfg.method
+                set_lr(cfg, opts, cfg.lr_factor(step))
                 step_fn = vae_step if cfg.method == "vae" else gan_step
                 out = step_fn(cfg, data, feats, trained, opts, gen)
                 out |= dynamics_step(cfg, data, feats, trained, opts, out.pop("rows"))
+                if "gen_ema" in nets:
+                    update_ema(nets["gen_ema"], nets["gen"], cfg.ema)
             losses = {k: float(v) for k, v in out.items()}
             finite = all(torch.isfinite(torch.tensor(v)) for v in losses.values())
             if not ddp.all_ok(finite, ctx):

@@ -87,7 +87,8 @@ def open_run_samplers(run_dir, truth: Truth, drs: bool = True):
         raise NdivError(f"{run_dir} was trained on task {run.info.task}, but the dense file is task {truth.task}")
     if not (np.allclose(run.info.action_low, truth.low) and np.allclose(run.info.action_high, truth.high)):
         raise NdivError(f"{run_dir} and {truth.path} use different action boxes")
-    samplers = {run.method: RunSampler(run)}
+    row = run.config.label  # the method, or e.g. ndiv+codes for a latent with a discrete part
+    samplers = {row: RunSampler(run)}
     if drs and "disc" in run.nets:
-        samplers[f"{run.method}+drs"] = DrsSampler(run)
+        samplers[f"{row}+drs"] = DrsSampler(run)
     return run.method, int(run.config.seed), samplers, run.data_path

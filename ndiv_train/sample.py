@@ -2,10 +2,12 @@
 
     from ndiv_train.sample import load_run
     run = load_run("runs/ball-ndiv-s0")            # latest checkpoint; load_run(dir, checkpoint=PATH)
+                                                    # (G's moving average when the run was fitted with ema > 0)
     a = run.sample_actions(states, images, n=1000)  # (M, n, A) float32, NORMALISED to [-1, 1]
     phys = run.denormalize(a)                       # physical units (the file's action_low/high)
     s1 = run.predict_next_state(states, images, a)  # (M, n, S) float32, physical units (state_layout)
-    z = run.draw_latents(M, n, rng)                 # run.latent_prior: 'uniform' U(0,1) or 'normal' N(0,I)
+    z = run.draw_latents(M, n, rng)                 # run.latent_prior: 'uniform' U(0,1) or 'normal' N(0,I),
+                                                    # then run.latent_codes one-hot dims (0 unless configured)
     a = run.sample_actions(states, images, n, z=z)  # decode given latents (interpolation, etc.)
 
 `states` (M, S) float32 and `images` (M, H, W, 3) uint8 are rows of any ndiv file's states/state and
@@ -24,7 +26,7 @@ from ndiv_data.io.reader import NdivDataset
 from ndiv_train.checkpoint import latest_checkpoint, load_checkpoint, restore
 from ndiv_train.config import config_from_dict
 from ndiv_train.data import Standardizer
-from ndiv_train.models import Sizes, ae_input, build_models, latent_prior
+from ndiv_train.models import Sizes, ae_input, build_models, draw_latents_numpy, latent_prior
 from ndiv_train.models.autoencoder import tensor_to_images
 from ndiv_train.runs import read_run_json
 
@@ -42,7 +44,8 @@ class TrainedRun:
             raise NdivError(f"the run's training file {self.data_path} is gone: restore it to use this run")
         with NdivDataset(self.data_path) as ds:
             self.info = ds.info
-        self.latent_dim, self.latent_prior = self.config.latent_dim, latent_prior(self.method)
+        self.latent_dim, self.latent_prior = self.config.latent_width, latent_prior(self.method)
+        self.latent_codes = self.config.latent_codes  # the last latent_codes dims of z are a one-hot code
         sizes = Sizes(self.info.action_dim, self.info.state_dim, self.info.image_size)
         self.nets = build_models(self.config, sizes).to(device).eval()
         restore(saved, self.nets)
@@ -61,9 +64,8 @@ class TrainedRun:
         return self.nets["ae"].encode(x)
 
     def draw_latents(self, m: int, n: int, rng=None) -> np.ndarray:
-        rng = np.random.default_rng(rng)
-        shape = (m, n, self.latent_dim)
-        return (rng.standard_normal(shape) if self.latent_prior == "normal" else rng.random(shape)).astype(np.float32)
+        return draw_latents_numpy(self.method, (m, n, self.latent_dim - self.latent_codes), np.random.default_rng(rng),
+                                  self.latent_codes)
 
     # --- actions and outcomes -----------------------------------------------------------------
     @torch.no_grad()
@@ -71,7 +73,8 @@ class TrainedRun:
         """(M, n, A) normalised actions, clipped to [-1, 1]; z (M, n, latent_dim) given or drawn with `rng`."""
         feature = self.features(states, images)
         z = self.draw_latents(len(feature), n, rng) if z is None else np.asarray(z, np.float32)
-        out = [self.nets["gen"](feature, torch.as_tensor(z[:, i:i + CHUNK], device=self.device)).clamp(-1, 1).cpu().numpy()
+        gen = self.nets["gen_ema"] if "gen_ema" in self.nets else self.nets["gen"]
+        out = [gen(feature, torch.as_tensor(z[:, i:i + CHUNK], device=self.device)).clamp(-1, 1).cpu().numpy()
                for i in range(0, z.shape[1], CHUNK)]
         return np.concatenate(out, axis=1)
 

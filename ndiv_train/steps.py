@@ -29,19 +29,22 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
 
 
 def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
-    """One D update then one G update on the same generated actions; ndiv adds lambda * ndiv_loss,
-    msgan ms_lambda * mode_seeking_loss (both within each state's group of N)."""
-    k, state_rows = data.draw_states(cfg.states_per_step, gen)
-    rows = data.draw_rows(k, cfg.samples_per_state, gen)
-    feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
-    real = data.action[rows]  # (B, N, A)
-    z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device)
-    fake = nets["gen"](feature, z)
-    scores = nets["disc"](torch.cat([real, fake.detach()], dim=1), feature)
-    d_loss = losses.d_hinge_loss(scores[:, : real.shape[1]], scores[:, real.shape[1]:])
-    opts["disc"].zero_grad(set_to_none=True)
-    d_loss.backward()
-    opts["disc"].step()
+    """d_steps D updates (each on fresh states, rows and latents) then one G update on the last
+    D update's states and latents; ndiv adds lambda * ndiv_loss, msgan ms_lambda * mode_seeking_loss
+    (both within each state's group of N)."""
+    for _ in range(cfg.d_steps):
+        k, state_rows = data.draw_states(cfg.states_per_step, gen)
+        rows = data.draw_rows(k, cfg.samples_per_state, gen)
+        feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
+        real = data.action[rows]  # (B, N, A)
+        z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device,
+                         cfg.latent_codes)
+        fake = nets["gen"](feature, z)
+        scores = nets["disc"](torch.cat([real, fake.detach()], dim=1), feature)
+        d_loss = losses.d_hinge_loss(scores[:, : real.shape[1]], scores[:, real.shape[1]:])
+        opts["disc"].zero_grad(set_to_none=True)
+        d_loss.backward()
+        opts["disc"].step()
 
     g_adv = losses.g_hinge_loss(unwrap(nets["disc"])(fake, feature))
     out = {"d": d_loss.detach(), "g": g_adv.detach()}

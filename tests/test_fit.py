@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -128,3 +129,57 @@ def test_bad_input_is_one_line_and_exit_1(tiny, tmp_path, capsys):
         code, _, err = cli(argv, capsys)
         assert code == 1, (needle, err)
         assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_run_killed_mid_schedule_resumes_exactly(tiny, tmp_path):
+    """With the lr schedule, G's moving average, several D steps and latent codes: drop the last
+    checkpoint of a finished run (as if killed after step 20) and resume to the same weights."""
+    cfg = dict(method="ndiv", ae_steps=10, steps=20, checkpoint_every=10, ema=0.9, lr_decay="linear", d_steps=2,
+               latent_codes=3)
+    train(tiny, tmp_path / "full", **cfg)
+    shutil.copytree(tmp_path / "full", tmp_path / "part")
+    list_checkpoints(tmp_path / "part")[-1].unlink()
+    fit(plan_run(None, tmp_path / "part", True, {}), progress=False)
+    full, part = _final_models(tmp_path / "full"), _final_models(tmp_path / "part")
+    assert set(full) == set(part) and "gen_ema" in full
+    for net in full:
+        for name, value in full[net].items():
+            assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"
+
+
+def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path):
+    train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=20, lr_decay="linear", ema=0.5)
+    saved = load_checkpoint(list_checkpoints(tmp_path / "r")[-1])
+    last_lr = saved["optimizers"]["gen"]["param_groups"][0]["lr"]
+    assert last_lr == pytest.approx(TINY.get("lr_g", 1e-3) / 20)  # the lr of the 20th (last) stage-2 step
+    gen, ema = saved["models"]["gen"], saved["models"]["gen_ema"]
+    assert set(gen) == set(ema) and any(not torch.equal(gen[k], ema[k]) for k in gen)
+    run = load_run(tmp_path / "r")
+    s, img, _ = run.load_states(tiny)
+    z = run.draw_latents(len(s), 50, rng=0)
+    with torch.no_grad():
+        feature = run.features(s, img)
+        want = run.nets["gen_ema"](feature, torch.as_tensor(z)).clamp(-1, 1).numpy()
+    assert np.array_equal(run.sample_actions(s, img, 50, z=z), want)  # sampling uses the moving average
+
+
+def test_d_steps_one_is_the_plain_alternation(tiny, tmp_path):
+    train(tiny, tmp_path / "a", method="gan", ae_steps=5, steps=15)
+    train(tiny, tmp_path / "b", method="gan", ae_steps=5, steps=15, d_steps=1)
+    train(tiny, tmp_path / "c", method="gan", ae_steps=5, steps=15, d_steps=3)
+    a, b, c = (_final_models(tmp_path / k)["disc"] for k in "abc")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+
+
+def test_latent_codes_add_one_hot_dims_and_mark_the_row(tiny, tmp_path):
+    train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=10, latent_codes=4)
+    run = load_run(tmp_path / "r")
+    z = run.draw_latents(2, 300, rng=1)
+    assert z.shape == (2, 300, TINY["latent_dim"] + 4)
+    codes = z[..., TINY["latent_dim"]:]
+    assert np.array_equal(codes.sum(-1), np.ones((2, 300))) and set(np.unique(codes)) == {0.0, 1.0}
+    assert (codes.mean((0, 1)) > 0.15).all()  # every code is drawn
+    assert run.config.label == "ndiv+codes"
+    with pytest.raises(NdivError, match="latent_codes"):
+        train(tiny, tmp_path / "v", method="vae", latent_codes=2)

@@ -7,7 +7,7 @@ from torch import nn
 from torch.nn.utils import parametrize
 
 from ndiv_train.config import TrainConfig
-from ndiv_train.models import Sizes, ae_input, build_models, draw_latents
+from ndiv_train.models import Sizes, ae_input, build_models, draw_latents, update_ema
 from ndiv_train.models.autoencoder import ConvAutoencoder, images_to_tensor, tensor_to_images
 from ndiv_train.models.discriminator import Discriminator
 
@@ -70,6 +70,17 @@ def test_uniform_and_normal_latents():
     g = draw_latents("vae", (1000, 4), gen, "cpu")
     assert u.min() >= 0 and u.max() < 1 and abs(u.mean().item() - 0.5) < 0.05
     assert g.min() < 0 and abs(g.std().item() - 1) < 0.1
+    mixed = draw_latents("ndiv", (1000, 4), gen, "cpu", codes=5)
+    assert mixed.shape == (1000, 9) and torch.equal(mixed[:, 4:].sum(1), torch.ones(1000))
+    assert (mixed[:, 4:].mean(0) - 0.2).abs().max() < 0.05
+
+
+def test_ema_update_is_a_lerp_towards_the_network():
+    net, ema = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    before = [p.detach().clone() for p in ema.parameters()]
+    update_ema(ema, net, 0.75)
+    for e, b, p in zip(ema.parameters(), before, net.parameters()):
+        assert torch.allclose(e, 0.75 * b + 0.25 * p.detach())
 
 
 @pytest.mark.parametrize("size", [16, 32, 48, 64, 128])

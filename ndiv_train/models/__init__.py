@@ -3,6 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import copy
+
+import numpy as np
 import torch
 from torch import nn
 
@@ -21,7 +24,8 @@ class Sizes:
 
 
 def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
-    """ae, gen, dyn always; disc for ndiv/gan; post (q(z|a,s)) for vae. Initialised from cfg.seed."""
+    """ae, gen, dyn always; disc for ndiv/gan; post (q(z|a,s)) for vae; gen_ema (a frozen copy of gen,
+    updated as a moving average by fit.py, sampled from by sample.py) when cfg.ema > 0. Initialised from cfg.seed."""
     torch.manual_seed(cfg.seed)
     f = cfg.feature_dim
     if cfg.state_encoder == "conv":
@@ -31,14 +35,26 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     image_feature = f if cfg.state_encoder == "conv" else 0
     models = {
         "ae": ae,
-        "gen": Generator(f, cfg.latent_dim, sizes.action_dim, cfg.hidden),
+        "gen": Generator(f, cfg.latent_width, sizes.action_dim, cfg.hidden),
         "dyn": ForwardDynamics(f, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden),
     }
     if cfg.method == "vae":
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:
         models["disc"] = Discriminator(f, sizes.action_dim, cfg.hidden)
+    if cfg.ema > 0:
+        models["gen_ema"] = copy.deepcopy(models["gen"]).requires_grad_(False)
     return nn.ModuleDict(models)
+
+
+TRAINED = ("ae", "gen", "dyn", "post", "disc")  # the networks with optimisers (gen_ema follows gen)
+
+
+@torch.no_grad()
+def update_ema(ema: nn.Module, net: nn.Module, decay: float) -> None:
+    """ema <- decay * ema + (1 - decay) * net, parameter by parameter."""
+    for e, p in zip(ema.parameters(), net.parameters()):
+        e.lerp_(p, 1.0 - decay)
 
 
 def ae_input(state_encoder: str, images: torch.Tensor, states: torch.Tensor, state_norm) -> torch.Tensor:
@@ -53,7 +69,20 @@ def latent_prior(method: str) -> str:
     return "normal" if method == "vae" else "uniform"
 
 
-def draw_latents(method: str, shape: tuple, gen: torch.Generator | None, device) -> torch.Tensor:
-    """Latents drawn on the CPU from `gen` (so CPU and GPU runs draw the same numbers), then moved."""
+def draw_latents(method: str, shape: tuple, gen: torch.Generator | None, device, codes: int = 0) -> torch.Tensor:
+    """Latents (*shape[:-1], shape[-1] + codes) drawn on the CPU from `gen` (so CPU and GPU runs draw
+    the same numbers), then moved: shape[-1] continuous dims of the method's prior, then a one-hot
+    code drawn uniformly from `codes` when codes > 0."""
     z = torch.randn(shape, generator=gen) if latent_prior(method) == "normal" else torch.rand(shape, generator=gen)
+    if codes:
+        pick = torch.randint(0, codes, shape[:-1], generator=gen)
+        z = torch.cat([z, nn.functional.one_hot(pick, codes).to(z.dtype)], dim=-1)
     return z.to(device)
+
+
+def draw_latents_numpy(method: str, shape: tuple, rng: np.random.Generator, codes: int = 0) -> np.ndarray:
+    """draw_latents for sampling (float32, numpy): the same distribution, from a numpy Generator."""
+    z = rng.standard_normal(shape) if latent_prior(method) == "normal" else rng.random(shape)
+    if codes:
+        z = np.concatenate([z, np.eye(codes)[rng.integers(0, codes, shape[:-1])]], axis=-1)
+    return z.astype(np.float32)
