@@ -22,6 +22,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# Extra rows beyond the seed: a name usable in --methods -> (the trainer's method, its config overrides).
+VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/results.md)
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
@@ -88,8 +90,9 @@ def threads_env(threads: int) -> dict:
 
 
 def fit(log: Log, data: Path, run: Path, method: str, seed: int, cfg: dict, threads: int) -> None:
+    method, overrides = VARIANTS.get(method, (method, []))
     argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
-            "--out", str(run), "--quiet"]
+            "--out", str(run), "--quiet", *overrides]
     argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
     if (run / "config.json").exists():
@@ -115,7 +118,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, short fits, 2 seeds)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/reproduce or runs/reproduce-quick)")
     parser.add_argument("--tasks", help="comma-separated tasks")
-    parser.add_argument("--methods", help="comma-separated methods")
+    parser.add_argument("--methods", help=f"comma-separated methods, or the extra rows {', '.join(VARIANTS)}")
     parser.add_argument("--seeds", help="comma-separated seeds")
     parser.add_argument("--steps", type=int, help="stage-2 steps per fit (default: the trainer's, or quick's)")
     parser.add_argument("--ae-steps", type=int, help="stage-1 (autoencoder) steps per fit")
