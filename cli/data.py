@@ -27,9 +27,11 @@ def generate(
     workers: int = typer.Option(1, help="Worker processes (the files do not depend on it)."),
     shard: Optional[str] = typer.Option(None, help="K/N: write only shard K of N (0-based) as shard files, "
                                                    "for `ndiv-data merge` (docs/scaling.md)."),
+    seen_states: int = typer.Option(0, help="K > 0: also OUT/dense_seen.h5, dense rows of the first K training "
+                                            "states (the seen-states evaluation; multi-state tasks)."),
 ) -> None:
     """Write OUT/sparse.h5 and OUT/dense.h5 (with JSON sidecars) for TASK."""
-    from ndiv_data.build import GenerateRequest, generate as build
+    from ndiv_data.build import GenerateRequest, generate as build, seen_states_note
     from ndiv_data.io.merge import parse_shard
     from ndiv_data.sim.warp_setup import warp_device
     from ndiv_data.tasks import get_task
@@ -37,9 +39,12 @@ def generate(
     get_task(task)
     req = GenerateRequest(task=task, out=out or Path("data") / task, n=n, dense_n=dense_n, dense=dense,
                           states=states, test_states=test_states, seed=seed, image_size=image_size,
-                          device=device, workers=workers, shard=parse_shard(shard))
+                          device=device, workers=workers, shard=parse_shard(shard), seen_states=seen_states)
     warp_device(device)
     req.check()
+    note = seen_states_note(req)
+    if note:
+        console.print(note)
     with progress_bar() as bar:
         def factory(kind, total):
             tid = bar.add_task(f"{task} {kind}", total=total)

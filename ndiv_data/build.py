@@ -1,4 +1,8 @@
-"""Assemble sparse.h5 and dense.h5 of a task: states, sampled rows, splits, hidden constraint."""
+"""Assemble sparse.h5 and dense.h5 of a task: states, sampled rows, splits, hidden constraint.
+
+With `seen_states` K > 0 (multi-state tasks) a third file, dense_seen.h5, holds dense rows of the first
+K training states (the sparse file's ids 0..K-1), sampled exactly as dense.h5's rows are.
+"""
 from __future__ import annotations
 
 import os
@@ -33,6 +37,7 @@ class GenerateRequest:
     workers: int = 1
     task_overrides: dict = field(default_factory=dict)
     shard: tuple[int, int] | None = None  # (K, N): write only shard K of N (0 <= K < N), for `merge`
+    seen_states: int = 0  # K > 0: also dense_seen.h5, the dense file of training states 0..K-1
 
     def check(self) -> None:
         if self.n <= 0:
@@ -50,7 +55,33 @@ class GenerateRequest:
             raise NdivError(f"--seed must be non-negative, got {self.seed}")
         if self.shard is not None and not (self.shard[1] >= 1 and 0 <= self.shard[0] < self.shard[1]):
             raise NdivError(f"--shard K/N needs 0 <= K < N, got {self.shard[0]}/{self.shard[1]}")
+        self.check_seen_states()
         check_writable_folder(Path(self.out))
+
+    def check_seen_states(self) -> None:
+        if self.seen_states < 0:
+            raise NdivError(f"--seen-states must be 0 (off) or positive, got {self.seen_states}")
+        if self.seen_states == 0 or seen_states_note(self) is not None:
+            return
+        n_train = self.states or get_task(self.task, **self.task_overrides).default_states
+        if self.seen_states > n_train:
+            raise NdivError(f"--seen-states {self.seen_states} exceeds the {n_train} training states of {self.task}")
+        if self.shard is not None:
+            raise NdivError("--seen-states does not combine with --shard: write dense_seen.h5 in an unsharded run")
+
+    @property
+    def kinds(self) -> list[str]:
+        """The files this request writes, by name: sparse, dense (unless --no-dense), dense_seen (K > 0)."""
+        kinds = ["sparse", "dense"] if self.dense else ["sparse"]
+        return kinds + ([schema.SEEN_FILE] if self.seen_states > 0 and seen_states_note(self) is None else [])
+
+
+def seen_states_note(req: GenerateRequest) -> str | None:
+    """Why --seen-states is ignored for this request (a fixed-state task), or None."""
+    if req.seen_states > 0 and get_task(req.task, **req.task_overrides).fixed_state:
+        return (f"note: --seen-states ignored: {req.task} has one fixed state, which dense.h5 already holds "
+                "(it is the training state)")
+    return None
 
 
 def check_writable_folder(folder: Path) -> None:
@@ -65,19 +96,34 @@ def check_writable_folder(folder: Path) -> None:
         raise NdivError(f"folder is not writable: {folder}")
 
 
-def state_ids(task, kind: str, n_train: int, n_test: int) -> list[int]:
-    """Sparse files hold states 0..M-1, dense files the held-out M..M+T-1 (a fixed-state task: 0 in both)."""
+def state_ids(task, kind: str, n_train: int, n_test: int, n_seen: int = 0) -> list[int]:
+    """Sparse files hold states 0..M-1, dense files the held-out M..M+T-1 (a fixed-state task: 0 in both);
+    dense_seen files the first K training states 0..K-1."""
     if task.fixed_state:
         return [0]
+    if kind == schema.SEEN_FILE:
+        return list(range(n_seen))
     return list(range(n_train)) if kind == "sparse" else list(range(n_train, n_train + n_test))
 
 
+def file_kind(kind: str) -> str:
+    """The `kind` attribute of a file: dense_seen.h5 is a dense file."""
+    return "sparse" if kind == "sparse" else "dense"
+
+
+def state_set(task, kind: str) -> str | None:
+    """The `state_set` attribute of a file (dense files only; specs/dataset.md)."""
+    if kind == "sparse":
+        return None
+    return "fixed" if task.fixed_state else ("seen" if kind == schema.SEEN_FILE else "held_out")
+
+
 def root_attrs(task, kind: str, seed: int, num_states: int, num_samples: int, image_size: int) -> dict:
-    return {
+    attrs = {
         "schema": schema.SCHEMA_NAME,
         "schema_version": schema.SCHEMA_VERSION,
         "task": task.name,
-        "kind": kind,
+        "kind": file_kind(kind),
         "seed": int(seed),
         "num_states": int(num_states),
         "num_samples": int(num_samples),
@@ -90,6 +136,9 @@ def root_attrs(task, kind: str, seed: int, num_states: int, num_samples: int, im
         "sim_params": task.sim_params(),
         "generator": versions(),
     }
+    if state_set(task, kind) is not None:
+        attrs["state_set"] = state_set(task, kind)
+    return attrs
 
 
 @dataclass(frozen=True)
@@ -97,7 +146,7 @@ class KindPlan:
     """What one file holds: its task, state ids and the work units that sample its rows."""
 
     task: object
-    kind: str
+    kind: str  # sparse, dense or dense_seen
     ids: list[int]
     total: int
     units: list
@@ -107,7 +156,7 @@ def plan_kind(req: GenerateRequest, kind: str) -> KindPlan:
     task = get_task(req.task, **req.task_overrides)
     n_train = 1 if task.fixed_state else (req.states or task.default_states)
     n_test = 1 if task.fixed_state else (req.test_states or task.default_test_states)
-    ids = state_ids(task, kind, n_train, n_test)
+    ids = state_ids(task, kind, n_train, n_test, req.seen_states)
     total = req.n if kind == "sparse" else req.dense_n * len(ids)
     per_state = split_counts(req.n, len(ids)) if kind == "sparse" else [req.dense_n] * len(ids)
     if min(per_state) <= 0:
@@ -116,7 +165,8 @@ def plan_kind(req: GenerateRequest, kind: str) -> KindPlan:
 
 
 def job_for(req: GenerateRequest, kind: str) -> Job:
-    return Job(req.task, dict(req.task_overrides), kind, req.seed, req.image_size, req.device)
+    """The sampling job of one file; dense_seen's rows come from the dense stream, as dense.h5's."""
+    return Job(req.task, dict(req.task_overrides), file_kind(kind), req.seed, req.image_size, req.device)
 
 
 def build_kind(req: GenerateRequest, kind: str, progress_factory=None) -> tuple[dict, dict, dict]:
@@ -145,7 +195,7 @@ def assemble_kind(req: GenerateRequest, plan: KindPlan, rows: dict, generator: d
         "states/image": task.render(states, req.image_size),
     }
     group_attrs = {}
-    if kind == "sparse":
+    if file_kind(kind) == "sparse":
         arrays["splits/train"], arrays["splits/val"] = make_splits(plan.total, req.seed)
     else:
         regions = [task.region_for(req.seed, sid, s) for sid, s in zip(ids, states)]
@@ -164,15 +214,14 @@ def assemble_kind(req: GenerateRequest, plan: KindPlan, rows: dict, generator: d
 
 
 def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
-    """Write req.out/sparse.h5 (and dense.h5) with their sidecars; return the paths written.
+    """Write req.out/sparse.h5 (and dense.h5, dense_seen.h5) with their sidecars; return the paths written.
 
     With req.shard = (K, N), write shard files instead (KIND.shard-K-of-N.h5, see io/merge.py):
     the rows of shard K's contiguous range of work units, for `merge_shards` to join.
     """
     req.check()
     written = []
-    kinds = ["sparse", "dense"] if req.dense else ["sparse"]
-    for kind in kinds:
+    for kind in req.kinds:
         if req.shard is not None:
             written.append(generate_shard(req, kind, progress_factory))
             continue

@@ -4,7 +4,8 @@ The loop is visible here: read the truth, then per test state draw n actions fro
 predict their next states, score them with `scoring.score_sample`, and write `eval.json` (the
 format of specs/evaluation.md, section 6) plus `samples.npz` for re-simulation and the figures.
 A row is anything with the `Sampler` methods, so the references, the trained methods and any
-extra rows go through the same code.
+extra rows go through the same code. The eval JSON records the dense file's `state_set`: "seen" for
+a seen-states file (dense_seen.h5, training states; specs/evaluation.md, section 7).
 """
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_train import scoring
-from ndiv_train.references import REFERENCES, StateTruth, Truth, TrainSamples, load_train, load_truth, reference_samples
+from ndiv_train.references import (REFERENCES, StateTruth, Truth, TrainSamples, check_seen_sparse, load_train,
+                                   load_truth, reference_samples)
 
 EVAL_SCHEMA = "ndiv.eval"
 EVAL_VERSION = 1
@@ -110,7 +112,8 @@ def evaluate(truth: Truth, train: TrainSamples, samplers: dict, meta: dict, seed
     start = time.perf_counter()
     body, samples = evaluate_samplers(truth, train, samplers, seed, progress)
     result = {"schema": EVAL_SCHEMA, "eval_version": EVAL_VERSION, "task": truth.task, "seed": seed,
-              "dense": truth.path, "n": truth.n, "num_states": len(truth.states), **meta, **body}
+              "dense": truth.path, "n": truth.n, "num_states": len(truth.states),
+              "state_set": truth.state_set or "held_out", **meta, **body}
     result["runtime_s"] = round(time.perf_counter() - start, 2)
     return result, samples
 
@@ -125,6 +128,8 @@ def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, prog
     if sparse is None:
         raise NdivError(f"{run_dir} does not say which sparse file it was trained on: pass --sparse")
     train = load_train(sparse, truth)
+    if truth.seen and run_sparse is not None and Path(run_sparse).resolve() != Path(sparse).resolve():
+        check_seen_sparse(run_sparse, truth)  # the states must be the ones the run was trained on
     total = len(truth.states) * (len(samplers) + len(REFERENCES))
     progress = progress_factory(total) if progress_factory else None
     meta = {"method": method, "run": str(run_dir), "sparse": str(sparse)}

@@ -2,6 +2,9 @@
 
 Reads any number of eval.json files (or run folders holding one), groups them by task and row,
 applies the tie rule of specs/evaluation.md (section 4) and checks the issue's claims per task.
+Evaluations on seen-states files (`"state_set": "seen"`, section 7) form their own tables, one per
+task, after Table 1: they are never averaged with the held-out ones, and the tie rule and the claims
+apply per table.
 """
 from __future__ import annotations
 
@@ -25,12 +28,19 @@ GROUPS = (("As in the seed", SEED_KEYS),
           ("Beyond the seed", tuple(m.key for m in METRICS if m.key not in SEED_KEYS + RESIM_KEYS)),
           ("Re-simulation (scripts/resimulate.py)", RESIM_KEYS))
 CLAIM_KEYS = ("jsd", "sw", "coverage")  # ndiv must beat both baselines on these (issue 6)
+SEEN = "seen"  # the eval JSON's state_set of a seen-states evaluation
+SEEN_HEADING = "{task} — seen states (training states)"
 
 
 def find_evals(paths) -> list[dict]:
     if not paths:
         raise NdivError("report needs at least one eval.json or run folder")
     return [read_eval(p) for p in paths]
+
+
+def by_state_set(evals: list[dict]) -> tuple[list[dict], list[dict]]:
+    """(held-out evaluations, seen-states evaluations); one without a state_set is held-out."""
+    return [e for e in evals if e.get("state_set") != SEEN], [e for e in evals if e.get("state_set") == SEEN]
 
 
 def _row_order(names) -> list[str]:
@@ -111,15 +121,30 @@ def _columns(rows: dict, keys) -> list[str]:
     return [k for k in keys if any(k in r for r in rows.values())]
 
 
-def markdown(table: dict, evals: list[dict]) -> str:
-    out = ["# Table 1", "", "Mean ± std (ddof 1) over seeds; cells with one seed show the mean only. "
-           "Protocol: specs/evaluation.md. † = the metric cannot rank methods for this task (tie rule).", ""]
+def markdown(table: dict, evals: list[dict], seen_table: dict | None = None, seen_evals: list[dict] = ()) -> str:
+    """Table 1 (held-out states), then the seen-states tables, if any."""
+    out = []
+    if table or not seen_table:
+        out += ["# Table 1", "", "Mean ± std (ddof 1) over seeds; cells with one seed show the mean only. "
+                "Protocol: specs/evaluation.md. † = the metric cannot rank methods for this task (tie rule).", ""]
+        out += _sections(table, evals, "{task}", "`train`: the training actions themselves")
+    if seen_table:
+        out += ["# Seen states (training states)", "",
+                "The second protocol (specs/evaluation.md, section 7): the test states are training states, "
+                "scored against a dense file of those same states (dense_seen.h5). Never averaged with Table 1; "
+                "mean ± std over seeds, † and the claims as there, per table.", ""]
+        out += _sections(seen_table, list(seen_evals), SEEN_HEADING, "`train`: each state's own training actions")
+    return "\n".join(out)
+
+
+def _sections(table: dict, evals: list[dict], heading: str, train_note: str) -> list[str]:
+    out = []
     for task, rows in table.items():
         ties = set(non_discriminative(rows))
         seeds = sorted({e["seed"] for e in evals if e["task"] == task})
         sizes = sorted({e["n"] for e in evals if e["task"] == task})
-        out += [f"## {task}", "", f"seeds: {', '.join(map(str, seeds))}; n = {', '.join(map(str, sizes))} "
-                "samples per test state and row (`train`: the training actions themselves)", ""]
+        out += [f"## {heading.format(task=task)}", "", f"seeds: {', '.join(map(str, seeds))}; "
+                f"n = {', '.join(map(str, sizes))} samples per test state and row ({train_note})", ""]
         for title, keys in GROUPS:
             cols = _columns(rows, keys)
             if not cols:
@@ -137,33 +162,46 @@ def markdown(table: dict, evals: list[dict]) -> str:
         for line in claims(rows):
             out.append(f"- {line}")
         out.append("")
-    return "\n".join(out)
+    return out
 
 
-def write_csv(path: Path, table: dict) -> None:
+def write_csv(path: Path, table: dict, seen_table: dict | None = None) -> None:
+    """One record per (task, row, metric); the last column says which state set the table is of."""
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["task", "row", "metric", "mean", "std", "count"])
-        for task, rows in table.items():
-            for row, cells in rows.items():
-                for key, s in cells.items():
-                    writer.writerow([task, row, key, repr(s["mean"]), "" if s["std"] is None else repr(s["std"]), s["count"]])
+        writer.writerow(["task", "row", "metric", "mean", "std", "count", "state_set"])
+        for state_set, tab in (("held_out", table), (SEEN, seen_table or {})):
+            for task, rows in tab.items():
+                for row, cells in rows.items():
+                    for key, s in cells.items():
+                        writer.writerow([task, row, key, repr(s["mean"]), "" if s["std"] is None else repr(s["std"]),
+                                         s["count"], state_set])
+
+
+def _summary(table: dict) -> dict:
+    return {"table": table, "non_discriminative": {t: non_discriminative(r) for t, r in table.items()},
+            "claims": {t: claims(r) for t, r in table.items()}}
 
 
 def write_report(paths, out, figures: bool = True) -> list[Path]:
+    """table1.{md,csv,json} and the figures; seen-states figures go to OUT/seen/."""
     evals = find_evals(paths)
+    held, seen = by_state_set(evals)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    table = aggregate(evals)
-    payload = {"table": table, "non_discriminative": {t: non_discriminative(r) for t, r in table.items()},
-               "claims": {t: claims(r) for t, r in table.items()},
-               "sources": [e["_path"] for e in evals]}
+    table, seen_table = aggregate(held), aggregate(seen)
+    payload = {**_summary(table), "sources": [e["_path"] for e in evals]}
+    if seen:
+        payload[SEEN] = _summary(seen_table)
     written = [out / "table1.md", out / "table1.csv", out / "table1.json"]
-    written[0].write_text(markdown(table, evals))
-    write_csv(written[1], table)
+    written[0].write_text(markdown(table, held, seen_table, seen))
+    write_csv(written[1], table, seen_table)
     written[2].write_text(json.dumps(payload, indent=1, sort_keys=True))
     if figures:
         from ndiv_train.figures import write_figures
 
-        written += write_figures(evals, out)
+        written += write_figures(held, out)
+        if seen:
+            (out / SEEN).mkdir(exist_ok=True)
+            written += write_figures(seen, out / SEEN)
     return written

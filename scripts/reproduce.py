@@ -3,6 +3,10 @@
     python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv x seeds 0-2
     python scripts/reproduce.py --quick    # a few minutes: ball only, short fits, 2 seeds
 
+Multi-state tasks (rope, roller) also get dense_seen.h5 (`--seen-states 4`, the first four training
+states), and every run of them is evaluated on it too, into RUN/eval_seen.json (the seen-states
+protocol, specs/evaluation.md section 7; not re-simulated), which the report shows as separate tables.
+
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
 report, scripts/resimulate.py), run as a child process and logged with its wall time to
 OUT/reproduce.json. Finished steps are skipped when re-run, so an interrupted reproduction resumes.
@@ -28,6 +32,7 @@ FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2"
         "steps": None, "ae_steps": None, "resim_actions": 1000}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
          "steps": 1000, "ae_steps": 100, "resim_actions": 500}
+SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 
 
 def tool(name: str) -> str:
@@ -75,11 +80,19 @@ def check_tasks(tasks: list[str]) -> None:
                  f"pass --tasks to choose")
 
 
+def multi_state(task: str) -> bool:
+    from ndiv_data.tasks import get_task
+
+    return not get_task(task).fixed_state
+
+
 def generate(log: Log, out: Path, task: str, cfg: dict) -> Path:
     folder = out / "data" / task
-    if not (folder / "dense.h5").exists():
+    seen = ["--seen-states", str(SEEN_STATES)] if multi_state(task) else []
+    wanted = ["dense.h5"] + (["dense_seen.h5"] if seen else [])
+    if not all((folder / name).exists() for name in wanted):
         log.run(f"generate {task}", [tool("ndiv-data"), "generate", task, "--n", "600", "--dense-n",
-                                     str(cfg["dense_n"]), "--out", str(folder)])
+                                     str(cfg["dense_n"]), *seen, "--out", str(folder)])
     return folder
 
 
@@ -100,17 +113,24 @@ def fit(log: Log, data: Path, run: Path, method: str, seed: int, cfg: dict, thre
     log.run(f"fit {run.name}", argv, threads_env(threads))
 
 
+def evaluate_argv(run: Path, dense: Path, out: Path, cfg: dict) -> list[str]:
+    argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(dense), "--out", str(out)]
+    return argv + (["--n", str(cfg["n_eval"])] if cfg["n_eval"] else [])
+
+
 def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
-    done = run / "eval.json"
+    """The held-out evaluation, re-simulated (eval.json), then the seen-states one if the data has it."""
     newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
-    if done.exists() and done.stat().st_mtime > newest and "resimulated" in json.loads(done.read_text()):
-        return  # evaluated and re-simulated after the last checkpoint
-    argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(data / "dense.h5"),
-            "--out", str(run / "eval.json")]
-    argv += ["--n", str(cfg["n_eval"])] if cfg["n_eval"] else []
-    log.run(f"evaluate {run.name}", argv, threads_env(threads))
-    log.run(f"resimulate {run.name}", [sys.executable, str(HERE / "resimulate.py"), str(run / "eval.json"),
-                                        "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
+    fresh = lambda path: path.exists() and path.stat().st_mtime > newest  # written after the last checkpoint
+    done = run / "eval.json"
+    if not (fresh(done) and "resimulated" in json.loads(done.read_text())):
+        log.run(f"evaluate {run.name}", evaluate_argv(run, data / "dense.h5", done, cfg), threads_env(threads))
+        log.run(f"resimulate {run.name}", [sys.executable, str(HERE / "resimulate.py"), str(done),
+                                            "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
+    seen = run / "eval_seen.json"
+    if (data / "dense_seen.h5").exists() and not fresh(seen):
+        log.run(f"evaluate {run.name} on seen states",
+                evaluate_argv(run, data / "dense_seen.h5", seen, cfg), threads_env(threads))
 
 
 def main(argv=None) -> int:
@@ -143,7 +163,8 @@ def main(argv=None) -> int:
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(lambda r: fit(log, folders[r[0]], r[1], r[2], r[3], cfg, threads), runs))
         list(pool.map(lambda r: evaluate(log, folders[r[0]], r[1], cfg, threads), runs))
-    log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], "--out", str(out / "report")])
+    seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
+    log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report")])
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
     log.save()
     print(f"reproduction finished in {log.record['total_seconds']} s: {out / 'report' / 'table1.md'}")

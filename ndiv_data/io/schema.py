@@ -17,6 +17,11 @@ REQUIRED_ATTRS = (
     "image_size", "sim_params", "generator",
 )
 JSON_ATTRS = ("action_names", "action_units", "state_layout", "sim_params", "generator")
+# Root attributes a file may carry; files written before them still validate.
+# `state_set` (dense files): which states the file holds, one of STATE_SETS.
+OPTIONAL_ATTRS = ("state_set",)
+STATE_SETS = ("held_out", "seen", "fixed")  # ids M..M+T-1 / sparse ids 0..K-1 / a fixed-state task's one state
+SEEN_FILE = "dense_seen"  # OUT/dense_seen.h5: the dense file of the first K training states
 
 # name -> (dtype, rank); shapes are checked against each other by the validator.
 ROW_ARRAYS = {
@@ -37,6 +42,12 @@ CONSTRAINT_GROUP = "constraint"
 ROWS_PER_CHUNK = 1024
 CHECKSUM_ATTR = "sha256"  # per-dataset attribute: sha256 of the array's C-order bytes
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def state_set(attrs) -> str | None:
+    """A dense file's state set from its root attributes (None for sparse files and older dense files)."""
+    value = attrs.get("state_set")
+    return value.decode() if isinstance(value, bytes) else (None if value is None else str(value))
 
 
 def parse_version(text: str) -> tuple[int, int, int]:
