@@ -67,6 +67,12 @@ class TrainConfig:
         """The run's row in evaluation tables: the method, marked when its latent has a discrete part."""
         return f"{self.method}+codes" if self.latent_codes else self.method
 
+    def ema_decay(self, step: int) -> float:
+        """The moving average's decay after 0-based global `step`: min(ema, (1 + k) / (10 + k)) with k
+        the stage-2 step, so the average forgets the initial weights within a short run too."""
+        k = step - self.ae_steps
+        return min(self.ema, (1 + k) / (10 + k))
+
     def lr_factor(self, step: int) -> float:
         """Multiplier of lr_g, lr_d and lr_f at 0-based global `step` (1 during stage 1)."""
         if self.lr_decay == "none" or step < self.ae_steps or self.steps == 0:

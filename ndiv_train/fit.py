@@ -97,7 +97,7 @@ def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
                 out = step_fn(cfg, data, feats, trained, opts, gen)
                 out |= dynamics_step(cfg, data, feats, trained, opts, out.pop("rows"))
                 if "gen_ema" in nets:
-                    update_ema(nets["gen_ema"], nets["gen"], cfg.ema)
+                    update_ema(nets["gen_ema"], nets["gen"], cfg.ema_decay(step))
             losses = {k: float(v) for k, v in out.items()}
             finite = all(torch.isfinite(torch.tensor(v)) for v in losses.values())
             if not ddp.all_ok(finite, ctx):

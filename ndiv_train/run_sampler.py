@@ -79,7 +79,8 @@ class DrsSampler(RunSampler):
 
 
 def open_run_samplers(run_dir, truth: Truth, drs: bool = True):
-    """(method, seed, {row: sampler}, the run's sparse file) of a run, checked against the dense file."""
+    """(row, seed, {row: sampler}, the run's sparse file) of a run, checked against the dense file; the
+    row is the method, or the method marked with its variant (ndiv+codes), so variants never merge."""
     from ndiv_train.sample import load_run
 
     run = load_run(run_dir)
@@ -91,4 +92,4 @@ def open_run_samplers(run_dir, truth: Truth, drs: bool = True):
     samplers = {row: RunSampler(run)}
     if drs and "disc" in run.nets:
         samplers[f"{row}+drs"] = DrsSampler(run)
-    return run.method, int(run.config.seed), samplers, run.data_path
+    return row, int(run.config.seed), samplers, run.data_path

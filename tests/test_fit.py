@@ -13,6 +13,7 @@ from ndiv_cli.train import app
 from ndiv_data.errors import NdivError
 from ndiv_train import steps
 from ndiv_train.checkpoint import list_checkpoints, load_checkpoint
+from ndiv_train.config import TrainConfig
 from ndiv_train.fit import fit
 from ndiv_train.runlog import read_log
 from ndiv_train.runs import plan_run
@@ -148,7 +149,7 @@ def test_run_killed_mid_schedule_resumes_exactly(tiny, tmp_path):
 
 
 def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path):
-    train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=20, lr_decay="linear", ema=0.5)
+    train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=20, lr_decay="linear", ema=0.9)
     saved = load_checkpoint(list_checkpoints(tmp_path / "r")[-1])
     last_lr = saved["optimizers"]["gen"]["param_groups"][0]["lr"]
     assert last_lr == pytest.approx(TINY.get("lr_g", 1e-3) / 20)  # the lr of the 20th (last) stage-2 step
@@ -161,6 +162,15 @@ def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path)
         feature = run.features(s, img)
         want = run.nets["gen_ema"](feature, torch.as_tensor(z)).clamp(-1, 1).numpy()
     assert np.array_equal(run.sample_actions(s, img, 50, z=z), want)  # sampling uses the moving average
+
+
+def test_ema_decay_warms_up_then_holds():
+    cfg = TrainConfig(ae_steps=5, steps=10000, ema=0.999, lr_decay="linear")
+    assert cfg.ema_decay(5) == pytest.approx(0.1)  # the first stage-2 step: mostly the new weights
+    assert cfg.ema_decay(5 + 80) == pytest.approx(0.9)
+    assert cfg.ema_decay(5 + 999) == pytest.approx(1000 / 1009)  # a window of ~10% of the steps so far
+    assert cfg.ema_decay(5 + 9000) == 0.999
+    assert [cfg.lr_factor(s) for s in (0, 5, 5005, 10004)] == [1.0, 1.0, 0.5, pytest.approx(0.0001)]
 
 
 def test_d_steps_one_is_the_plain_alternation(tiny, tmp_path):
