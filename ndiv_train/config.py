@@ -2,7 +2,8 @@
 
 Every field can be set from a JSON or TOML file (`--config FILE`) or on the command line
 (`--set name=value`); an unknown name or a wrong type is a one-line NdivError, never a silent default.
-The defaults are the ones measured in benchmarks/train_ball_sweep.py (see docs/training.md).
+The defaults were measured on the ball task: benchmarks/train_ball_sweep.py (docs/training.md) first,
+then the config exploration of docs/results.md (lr 3e-4 with 16,000 steps; G's moving average).
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ class TrainConfig:
     cpu_threads: int = 1  # torch intra-op threads on the CPU: these nets are small, threads cost more than they give
     # stage 1: state autoencoder; stage 2: generative model and forward dynamics, jointly
     ae_steps: int = 300
-    steps: int = 4000
+    steps: int = 16000
     state_encoder: str = "conv"  # conv: the state image; mlp: the low-dimensional state vector
     feature_dim: int = 16
     latent_dim: int = 4  # continuous latent dims: U(0,1) for the GANs, N(0, I) for the cVAE
@@ -37,12 +38,12 @@ class TrainConfig:
     states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
     samples_per_state: int = 32  # N latents (and N real actions) per state and step
     lr_ae: float = 1e-3
-    lr_g: float = 1e-3
-    lr_d: float = 1e-3
-    lr_f: float = 1e-3
+    lr_g: float = 3e-4
+    lr_d: float = 3e-4
+    lr_f: float = 3e-4
     lr_decay: str = "none"  # none | linear: the lr of G, D and F falls linearly to 0 over stage 2
     d_steps: int = 1  # discriminator updates per generator update (ndiv, gan, msgan)
-    ema: float = 0.0  # > 0: sample from an exponential moving average of G's weights with this decay
+    ema: float = 0.999  # > 0: sample from an exponential moving average of G's weights with this decay
     beta1: float = 0.0  # Adam betas of G, D and the cVAE; at 0.5 the ball cGAN's D died (docs/training.md)
     beta2: float = 0.999
     ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss

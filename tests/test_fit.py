@@ -152,7 +152,7 @@ def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path)
     train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=20, lr_decay="linear", ema=0.9)
     saved = load_checkpoint(list_checkpoints(tmp_path / "r")[-1])
     last_lr = saved["optimizers"]["gen"]["param_groups"][0]["lr"]
-    assert last_lr == pytest.approx(TINY.get("lr_g", 1e-3) / 20)  # the lr of the 20th (last) stage-2 step
+    assert last_lr == pytest.approx(TINY.get("lr_g", TrainConfig().lr_g) / 20)  # the lr of the 20th (last) stage-2 step
     gen, ema = saved["models"]["gen"], saved["models"]["gen_ema"]
     assert set(gen) == set(ema) and any(not torch.equal(gen[k], ema[k]) for k in gen)
     run = load_run(tmp_path / "r")
