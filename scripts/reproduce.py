@@ -28,7 +28,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 # Extra rows beyond the seed: a name usable in --methods -> (the trainer's method, its config overrides).
 VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/results.md)
-FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
+FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
          "steps": 1000, "ae_steps": 100, "resim_actions": 500}
