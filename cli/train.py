@@ -70,7 +70,7 @@ def sample(
 @app.command()
 def evaluate(
     run_dir: Path = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`."),
-    dense: Path = typer.Option(..., help="The dense.h5 ground truth (held-out states, hidden constraint)."),
+    dense: Path = typer.Option(..., help="The ground truth: dense.h5 (held-out states) or dense_seen.h5 (training states)."),
     out: Optional[Path] = typer.Option(None, help="eval.json to write (default: RUN/eval.json)."),
     n: Optional[int] = typer.Option(None, help="Samples per state (default: half the dense rows per state)."),
     sparse: Optional[Path] = typer.Option(None, help="Sparse file of the train references (default: the run's)."),

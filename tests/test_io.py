@@ -125,6 +125,19 @@ def test_constraint_never_in_a_sparse_file(ball_dir, tmp_path):
         validate(path, check_sidecar=False)
 
 
+@pytest.mark.parametrize("kind, value, ok", [("dense", "seen", True), ("dense", "somewhere", False),
+                                             ("sparse", "held_out", False)])
+def test_state_set_is_checked(ball_dir, tmp_path, kind, value, ok):
+    path = copy_dataset(ball_dir, tmp_path, kind)
+    with h5py.File(path, "r+") as f:
+        f.attrs["state_set"] = value
+    if ok:
+        validate(path, check_sidecar=False)
+    else:
+        with pytest.raises(DatasetError, match="state_set"):
+            validate(path, check_sidecar=False)
+
+
 def small_arrays(ball_dir):
     with ndiv_data.open(ball_dir / "sparse.h5") as ds:
         attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in ds.file.attrs.items()}

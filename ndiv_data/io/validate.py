@@ -63,6 +63,10 @@ def _check_structure(f: h5py.File, path: Path, info: DatasetInfo) -> dict:
         raise DatasetError(f"{path}: a sparse file must not carry the hidden constraint")
     if info.kind == "dense" and "splits" in f:
         raise DatasetError(f"{path}: a dense file carries no training splits")
+    chosen = schema.state_set(f.attrs)
+    if chosen is not None and (info.kind != "dense" or chosen not in schema.STATE_SETS):
+        raise DatasetError(f"{path}: state_set {chosen!r} is not allowed on a {info.kind} file "
+                           f"(dense files only: {', '.join(schema.STATE_SETS)})")
     return dsets
 
 
