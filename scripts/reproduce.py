@@ -1,6 +1,6 @@
 """Reproduce Table 1 and Figures 2-3: generate, fit every task x method x seed, evaluate, re-simulate, report.
 
-    python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv x seeds 0-2
+    python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv, ndiv+codes x seeds 0-2
     python scripts/reproduce.py --quick    # a few minutes: ball only, short fits, 2 seeds
 
 Multi-state tasks (rope, roller) also get dense_seen.h5 (`--seen-states 4`, the first four training
