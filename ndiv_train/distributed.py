@@ -55,8 +55,9 @@ def init_from_env(device: str) -> Context:
 
 
 def wrap(net, ctx: Context):
-    """DDP around a network with parameters (single-process runs get the network itself)."""
-    if ctx.world == 1:
+    """DDP around a network with trainable parameters; single-process runs, and a network with none
+    (G's moving average), get the network itself."""
+    if ctx.world == 1 or not any(p.requires_grad for p in net.parameters()):
         return net
     ids = [torch.device(ctx.device).index] if ctx.device.startswith("cuda") else None
     return DistributedDataParallel(net, device_ids=ids)

@@ -15,7 +15,7 @@ from ndiv_data.errors import NdivError
 from ndiv_train import distributed as ddp
 from ndiv_train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
 from ndiv_train.data import TrainingData
-from ndiv_train.models import TRAINED, Sizes, build_models, update_ema
+from ndiv_train.models import Sizes, build_models, update_ema
 from ndiv_train.runlog import CsvLog, format_losses, progress_bar
 from ndiv_train.runs import RunPlan, write_run_files
 from ndiv_train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
@@ -80,7 +80,7 @@ def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
             raise NdivError(f"{last} was written by {len(saved['rng'])} processes; resume it with --nproc {len(saved['rng'])}")
         gen.set_state(saved["rng"][ctx.rank])
         start, elapsed = int(saved["step"]), float(saved["elapsed_s"])
-    trained = {name: ddp.wrap(net, ctx) for name, net in nets.items() if name in TRAINED}
+    trained = {name: ddp.wrap(net, ctx) for name, net in nets.items()}
     log = CsvLog(plan.run_dir / "metrics.csv", start if plan.resume else None) if ctx.is_main else None
     feats, losses, t0 = None, {}, time.perf_counter() - elapsed
     with progress_bar(progress and ctx.is_main) as bar:

@@ -1,9 +1,8 @@
 """Build the networks of one method from the config and the dataset's sizes."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import copy
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -45,9 +44,6 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     if cfg.ema > 0:
         models["gen_ema"] = copy.deepcopy(models["gen"]).requires_grad_(False)
     return nn.ModuleDict(models)
-
-
-TRAINED = ("ae", "gen", "dyn", "post", "disc")  # the networks with optimisers (gen_ema follows gen)
 
 
 @torch.no_grad()
