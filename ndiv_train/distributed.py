@@ -95,6 +95,10 @@ def barrier(ctx: Context) -> None:
 
 
 def shutdown() -> None:
+    """Leave the process group. After a rank's work succeeds, call barrier(ctx) first: a rank that
+    tears gloo down while another still works (rank 0 writing its last checkpoint) can make a process
+    abort ("terminate called without an active exception", SIGABRT; measured ~1 in 8 test runs). Not
+    after an error, where the other rank may be waiting in a different collective."""
     if dist.is_initialized():
         dist.destroy_process_group()
 

@@ -125,6 +125,7 @@ def _worker(rank: int, world: int, plan: RunPlan, progress: bool) -> None:
     ctx = ddp.init(rank, world, plan.cfg.device)
     try:
         train(plan, ctx, progress)
+        ddp.barrier(ctx)  # leave together (ddp.shutdown)
     finally:
         ddp.shutdown()
 
@@ -140,7 +141,9 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
             if ctx.is_main:
                 write_run_files(plan)
             ddp.barrier(ctx)
-            return train(plan, ctx, progress)
+            result = train(plan, ctx, progress)
+            ddp.barrier(ctx)  # leave together (ddp.shutdown)
+            return result
         finally:
             ddp.shutdown()
     ddp.rank_device(plan.cfg.device, 0)  # a missing GPU is a clear error here, not in a child process

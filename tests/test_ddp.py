@@ -30,6 +30,7 @@ def _worker(rank, world, plan, out_file):
         digests = ddp.gather(_digest(result.models), ctx)
         if rank == 0:
             out_file.write_text(" ".join(digests))
+        ddp.barrier(ctx)  # leave together (ddp.shutdown)
     finally:
         ddp.shutdown()
 
