@@ -136,8 +136,9 @@ def root_attrs(task, kind: str, seed: int, num_states: int, num_samples: int, im
         "sim_params": task.sim_params(),
         "generator": versions(),
     }
-    if state_set(task, kind) is not None:
-        attrs["state_set"] = state_set(task, kind)
+    chosen = state_set(task, kind)
+    if chosen is not None:
+        attrs["state_set"] = chosen
     return attrs
 
 

@@ -64,7 +64,7 @@ class TrainedRun:
         return self.nets["ae"].encode(x)
 
     def draw_latents(self, m: int, n: int, rng=None) -> np.ndarray:
-        return draw_latents_numpy(self.method, (m, n, self.latent_dim - self.latent_codes), np.random.default_rng(rng),
+        return draw_latents_numpy(self.method, (m, n, self.config.latent_dim), np.random.default_rng(rng),
                                   self.latent_codes)
 
     # --- actions and outcomes -----------------------------------------------------------------
