@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 from dataclasses import dataclass
 
 import torch
@@ -95,12 +96,25 @@ def barrier(ctx: Context) -> None:
 
 
 def shutdown() -> None:
-    """Leave the process group. After a rank's work succeeds, call barrier(ctx) first: a rank that
-    tears gloo down while another still works (rank 0 writing its last checkpoint) can make a process
-    abort ("terminate called without an active exception", SIGABRT; measured ~1 in 8 test runs). Not
-    after an error, where the other rank may be waiting in a different collective."""
+    """Leave the process group (after an error too; a rank whose work succeeded calls `finish`)."""
     if dist.is_initialized():
         dist.destroy_process_group()
+
+
+def finish(ctx: Context) -> None:
+    """End a spawned rank whose work succeeded: wait for the others, leave the group, and exit the
+    process without the interpreter's teardown.
+
+    Tearing gloo down while another rank still works (rank 0 writing its last checkpoint), or letting
+    its native threads meet the interpreter's exit, aborted a rank now and then ("terminate called
+    without an active exception", SIGABRT: ~1 in 8 test runs with neither guard; once in a CI run with
+    the barrier alone). Every file is closed by now, so skipping the teardown loses nothing.
+    """
+    barrier(ctx)
+    shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def free_port() -> int:

@@ -125,9 +125,10 @@ def _worker(rank: int, world: int, plan: RunPlan, progress: bool) -> None:
     ctx = ddp.init(rank, world, plan.cfg.device)
     try:
         train(plan, ctx, progress)
-        ddp.barrier(ctx)  # leave together (ddp.shutdown)
-    finally:
+    except BaseException:
         ddp.shutdown()
+        raise
+    ddp.finish(ctx)
 
 
 def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
@@ -142,7 +143,7 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
                 write_run_files(plan)
             ddp.barrier(ctx)
             result = train(plan, ctx, progress)
-            ddp.barrier(ctx)  # leave together (ddp.shutdown)
+            ddp.barrier(ctx)  # leave together: see ddp.finish
             return result
         finally:
             ddp.shutdown()

@@ -30,9 +30,10 @@ def _worker(rank, world, plan, out_file):
         digests = ddp.gather(_digest(result.models), ctx)
         if rank == 0:
             out_file.write_text(" ".join(digests))
-        ddp.barrier(ctx)  # leave together (ddp.shutdown)
-    finally:
+    except BaseException:
         ddp.shutdown()
+        raise
+    ddp.finish(ctx)
 
 
 def test_two_gloo_processes_stay_in_sync_and_only_rank_0_writes(tmp_path):
