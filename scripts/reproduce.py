@@ -28,10 +28,15 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 # Extra rows beyond the seed: a name usable in --methods -> (the trainer's method, its config overrides).
 VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/results.md)
+# Per-task settings of the full run, measured on ball (docs/results.md, "Ball trainer exploration"): every
+# method trains 24,000 steps; the ndiv rows draw 128 samples per state (validity 0.906 over 3 seeds, against
+# 0.779 at the trainer's 32). The baselines keep 32: at 128 the cGAN's discriminator died (validity 0) and the
+# cVAE did not change (JSD 0.154 against 0.157). {task: {trainer method or "*": fit options}}.
+TUNED = {"ball": {"*": ["--steps", "24000"], "ndiv": ["--set", "samples_per_state=128"]}}
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
-        "steps": None, "ae_steps": None, "resim_actions": 1000}
+        "steps": None, "ae_steps": None, "resim_actions": 1000, "tuned": TUNED}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
-         "steps": 1000, "ae_steps": 100, "resim_actions": 500}
+         "steps": 1000, "ae_steps": 100, "resim_actions": 500, "tuned": {}}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 
 
@@ -102,11 +107,12 @@ def threads_env(threads: int) -> dict:
                 OPENBLAS_NUM_THREADS=str(threads))
 
 
-def fit(log: Log, data: Path, run: Path, method: str, seed: int, cfg: dict, threads: int) -> None:
+def fit(log: Log, data: Path, task: str, run: Path, method: str, seed: int, cfg: dict, threads: int) -> None:
     method, overrides = VARIANTS.get(method, (method, []))
+    tuned = cfg["tuned"].get(task, {})
     argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
-            "--out", str(run), "--quiet", *overrides]
-    argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []
+            "--out", str(run), "--quiet", *tuned.get("*", []), *tuned.get(method, []), *overrides]
+    argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # after the tuned ones: the last one counts
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
     if (run / "config.json").exists():
         argv.append("--resume")  # finishes an interrupted run; a finished one returns at once
@@ -161,7 +167,7 @@ def main(argv=None) -> int:
     runs = [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in methods for s in seeds]
     threads = max(1, (os.cpu_count() or 1) // args.jobs)
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        list(pool.map(lambda r: fit(log, folders[r[0]], r[1], r[2], r[3], cfg, threads), runs))
+        list(pool.map(lambda r: fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads), runs))
         list(pool.map(lambda r: evaluate(log, folders[r[0]], r[1], cfg, threads), runs))
     seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
     log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report")])

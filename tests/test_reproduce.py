@@ -26,3 +26,33 @@ def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     assert again.returncode == 0, again.stderr
     labels = [s["label"] for s in json.loads((tmp_path / "reproduce.json").read_text())["steps"]]
     assert not any(l.startswith(("generate", "evaluate")) for l in labels)
+
+
+def _reproduce_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reproduce_script", ROOT / "scripts" / "reproduce.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_per_task_settings_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
+    from tests.train_data import write_tiny
+
+    rep = _reproduce_module()
+    write_tiny(tmp_path / "sparse.h5", num_states=2, per_state=6, image_size=16)
+    log = rep.Log(tmp_path, {})
+    cfg = dict(rep.QUICK, steps=None, ae_steps=2,
+               tuned={"tiny": {"*": ["--steps", "3"], "ndiv": ["--set", "samples_per_state=6"]}})
+    for method in ("gan", "ndiv+codes"):
+        rep.fit(log, tmp_path, "tiny", tmp_path / method, method, 0, cfg, 1)
+    rep.fit(log, tmp_path, "other", tmp_path / "untuned", "ndiv", 0, dict(cfg, steps=2), 1)
+    rep.fit(log, tmp_path, "tiny", tmp_path / "explicit", "ndiv", 0, dict(cfg, steps=2), 1)
+    config = {p.name: json.loads((p / "config.json").read_text()) for p in tmp_path.iterdir() if p.is_dir()}
+    assert config["gan"]["steps"] == 3 and config["gan"]["samples_per_state"] == 32  # "*" only
+    codes = config["ndiv+codes"]
+    assert (codes["steps"], codes["samples_per_state"], codes["latent_codes"]) == (3, 6, 8)  # the variant's too
+    assert (config["untuned"]["steps"], config["untuned"]["samples_per_state"]) == (2, 32)
+    assert (config["explicit"]["steps"], config["explicit"]["samples_per_state"]) == (2, 6)  # --steps beats tuned
+    assert rep.FULL["tuned"] == rep.TUNED and rep.QUICK["tuned"] == {}
