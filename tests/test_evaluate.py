@@ -124,3 +124,23 @@ def test_evaluation_modules_never_import_warp():
             "ndiv_train.run_sampler, ndiv_train.report, ndiv_train.figures; "
             "sys.exit('warp' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_jsd_floor_separates_invalid_mass_from_shape(ball, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("jsd_floor", Path(__file__).parents[1] / "scripts" / "jsd_floor.py")
+    jsd_floor = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(jsd_floor)
+    _, truth, train = ball
+    result, samples = evaluate.evaluate(truth, train, {"perfect": RegionSampler(truth)}, {"method": "perfect"}, seed=3)
+    path = evaluate.write_eval(tmp_path / "eval.json", result, samples)
+    (state,) = jsd_floor.floor(tmp_path, [0.0, 0.02, 0.5])
+    rows, kernels = state["rows"], state["kernels"]
+    assert abs(rows["perfect"][0] - result["rows"]["perfect"]["jsd"]) < 1e-9  # the table's JSD, same samples
+    assert rows["perfect"][1] == rows["perfect"][0] and rows["perfect"][2] == 1.0  # nothing invalid to drop
+    uniform = rows["uniform"]
+    assert uniform[2] < 0.5 and uniform[1] < 0.5 * uniform[0]  # most of its JSD is invalid mass
+    assert abs(kernels[0.0][0] - rows["train"][0]) < 0.03 and kernels[0.0][1] == 1.0  # h = 0 redraws train
+    assert kernels[0.5][1] < kernels[0.02][1] and kernels[0.5][0] > kernels[0.02][0]  # a wide kernel spills out
