@@ -19,6 +19,17 @@ def ball(tmp_path_factory):
     return out, truth, references.load_train(out / "sparse.h5", truth)
 
 
+def _script(name: str):
+    """A module of scripts/ (they are not part of the packages)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 class RegionSampler:
     """Valid actions by rejection from the hidden region; next states from the nearest truth action."""
 
@@ -98,12 +109,7 @@ def test_eval_json_round_trip_and_errors(ball, tmp_path):
 
 
 def test_resimulation_adds_outcome_scores_and_a_small_error_for_a_faithful_model(ball, tmp_path):
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("resimulate", Path(__file__).parents[1] / "scripts" / "resimulate.py")
-    resimulate = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(resimulate)
+    resimulate = _script("resimulate")
     _, truth, train = ball
     result, samples = evaluate.evaluate(truth, train, {"perfect": RegionSampler(truth)}, {"method": "perfect"}, seed=2)
     path = evaluate.write_eval(tmp_path / "eval.json", result, samples)
@@ -127,12 +133,7 @@ def test_evaluation_modules_never_import_warp():
 
 
 def test_jsd_floor_separates_invalid_mass_from_shape(ball, tmp_path):
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("jsd_floor", Path(__file__).parents[1] / "scripts" / "jsd_floor.py")
-    jsd_floor = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(jsd_floor)
+    jsd_floor = _script("jsd_floor")
     _, truth, train = ball
     result, samples = evaluate.evaluate(truth, train, {"perfect": RegionSampler(truth)}, {"method": "perfect"}, seed=3)
     path = evaluate.write_eval(tmp_path / "eval.json", result, samples)
