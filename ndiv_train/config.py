@@ -50,6 +50,8 @@ class TrainConfig:
     ndiv_alpha: float = 0.8
     ms_lambda: float = 1.0  # msgan: weight of the mode-seeking term (Mao et al. use 1)
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
+    real_noise: float = 0.0  # > 0: N(0, std^2) noise on the real actions of each step (normalised box),
+    # "instance noise": G (or the cVAE) then fits the training actions smoothed by that kernel
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
     log_every: int = 25
@@ -98,7 +100,7 @@ class TrainConfig:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
-        for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight"):
+        for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

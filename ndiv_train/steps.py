@@ -12,6 +12,15 @@ def unwrap(module):
     return getattr(module, "module", module)
 
 
+def real_actions(cfg, data, rows: torch.Tensor, gen) -> torch.Tensor:
+    """The training actions of `rows`, plus N(0, real_noise^2) noise drawn from the run's generator
+    when real_noise > 0 (instance noise: the model fits the kernel-smoothed training actions)."""
+    real = data.action[rows]
+    if cfg.real_noise == 0:
+        return real
+    return real + cfg.real_noise * torch.randn(real.shape, generator=gen).to(real.device)
+
+
 def ae_step(cfg, data, nets, opts, gen) -> dict:
     """Reconstruct a batch of state and next-state inputs (images or vectors), L2."""
     n_states = len(data.states_state)
@@ -36,7 +45,7 @@ def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
         k, state_rows = data.draw_states(cfg.states_per_step, gen)
         rows = data.draw_rows(k, cfg.samples_per_state, gen)
         feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
-        real = data.action[rows]  # (B, N, A)
+        real = real_actions(cfg, data, rows, gen)  # (B, N, A)
         z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device,
                          cfg.latent_codes)
         fake = nets["gen"](feature, z)
@@ -68,7 +77,7 @@ def vae_step(cfg, data, feats, nets, opts, gen) -> dict:
     k, state_rows = data.draw_states(cfg.states_per_step, gen)
     rows = data.draw_rows(k, cfg.samples_per_state, gen)
     feature = feats["state"][state_rows.to(feats["state"].device)]
-    real = data.action[rows]
+    real = real_actions(cfg, data, rows, gen)
     mu, logvar = nets["post"](real, feature)
     eps = torch.randn(mu.shape, generator=gen).to(mu.device)
     recon = nets["gen"](feature, mu + eps * (0.5 * logvar).exp())

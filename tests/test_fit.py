@@ -133,10 +133,10 @@ def test_bad_input_is_one_line_and_exit_1(tiny, tmp_path, capsys):
 
 
 def test_run_killed_mid_schedule_resumes_exactly(tiny, tmp_path):
-    """With the lr schedule, G's moving average, several D steps and latent codes: drop the last
+    """With the lr schedule, G's moving average, several D steps, latent codes and instance noise: drop the last
     checkpoint of a finished run (as if killed after step 20) and resume to the same weights."""
     cfg = dict(method="ndiv", ae_steps=10, steps=20, checkpoint_every=10, ema=0.9, lr_decay="linear", d_steps=2,
-               latent_codes=3)
+               latent_codes=3, real_noise=0.05)
     train(tiny, tmp_path / "full", **cfg)
     shutil.copytree(tmp_path / "full", tmp_path / "part")
     list_checkpoints(tmp_path / "part")[-1].unlink()
@@ -193,3 +193,28 @@ def test_latent_codes_add_one_hot_dims_and_mark_the_row(tiny, tmp_path):
     assert run.config.label == "ndiv+codes"
     with pytest.raises(NdivError, match="latent_codes"):
         train(tiny, tmp_path / "v", method="vae", latent_codes=2)
+
+
+def test_real_noise_is_a_seeded_gaussian_kernel_on_the_real_actions():
+    from types import SimpleNamespace
+
+    data = SimpleNamespace(action=torch.linspace(-0.9, 0.9, 8000).reshape(4000, 2))
+    rows = torch.arange(4000).reshape(40, 100)
+    plain = steps.real_actions(TrainConfig(), data, rows, torch.Generator().manual_seed(0))
+    assert torch.equal(plain, data.action[rows])  # real_noise 0: the training actions themselves
+    cfg = TrainConfig(real_noise=0.1)
+    noisy = steps.real_actions(cfg, data, rows, torch.Generator().manual_seed(0))
+    again = steps.real_actions(cfg, data, rows, torch.Generator().manual_seed(0))
+    assert torch.equal(noisy, again)  # drawn from the run's generator: resumable, reproducible
+    noise = noisy - plain
+    assert noise.shape == plain.shape and abs(float(noise.std()) - 0.1) < 0.005 and abs(float(noise.mean())) < 0.005
+    with pytest.raises(NdivError, match="real_noise"):
+        TrainConfig(real_noise=-0.1).check()
+
+
+def test_real_noise_changes_what_the_cvae_and_the_gan_fit(tiny, tmp_path):
+    for method in ("vae", "gan"):
+        train(tiny, tmp_path / f"{method}0", method=method, ae_steps=5, steps=10)
+        train(tiny, tmp_path / f"{method}1", method=method, ae_steps=5, steps=10, real_noise=0.05)
+        a, b = _final_models(tmp_path / f"{method}0")["gen"], _final_models(tmp_path / f"{method}1")["gen"]
+        assert any(not torch.equal(a[k], b[k]) for k in a), method
