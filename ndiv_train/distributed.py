@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch
@@ -115,6 +116,19 @@ def finish(ctx: Context) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+@contextmanager
+def spawned_rank(rank: int, world: int, device: str):
+    """The body of a spawned rank: join the group, run the work, then `finish` after success, or
+    leave the group and re-raise after an error (spawn reports it)."""
+    ctx = init(rank, world, device)
+    try:
+        yield ctx
+    except BaseException:
+        shutdown()
+        raise
+    finish(ctx)
 
 
 def free_port() -> int:

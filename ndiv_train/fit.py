@@ -122,13 +122,8 @@ def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
 
 
 def _worker(rank: int, world: int, plan: RunPlan, progress: bool) -> None:
-    ctx = ddp.init(rank, world, plan.cfg.device)
-    try:
+    with ddp.spawned_rank(rank, world, plan.cfg.device) as ctx:
         train(plan, ctx, progress)
-    except BaseException:
-        ddp.shutdown()
-        raise
-    ddp.finish(ctx)
 
 
 def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:

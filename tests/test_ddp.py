@@ -24,16 +24,11 @@ def _digest(nets) -> str:
 
 def _worker(rank, world, plan, out_file):
     """Train as one rank, then compare every rank's weights (DDP must keep them identical)."""
-    ctx = ddp.init(rank, world, "cpu")
-    try:
+    with ddp.spawned_rank(rank, world, "cpu") as ctx:
         result = train(plan, ctx, progress=False)
         digests = ddp.gather(_digest(result.models), ctx)
         if rank == 0:
             out_file.write_text(" ".join(digests))
-    except BaseException:
-        ddp.shutdown()
-        raise
-    ddp.finish(ctx)
 
 
 def test_two_gloo_processes_stay_in_sync_and_only_rank_0_writes(tmp_path):
