@@ -7,6 +7,7 @@ from scipy.spatial import cKDTree
 
 from ndiv_data.errors import DatasetError, NdivError
 from ndiv_train import evaluate, references
+from tests.script_module import load_script
 
 
 @pytest.fixture(scope="module")
@@ -17,17 +18,6 @@ def ball(tmp_path_factory):
     generate(GenerateRequest("ball", out, n=600, dense_n=4000, seed=0, image_size=32))
     truth = references.load_truth(out / "dense.h5")
     return out, truth, references.load_train(out / "sparse.h5", truth)
-
-
-def _script(name: str):
-    """A module of scripts/ (they are not part of the packages)."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 class RegionSampler:
@@ -109,7 +99,7 @@ def test_eval_json_round_trip_and_errors(ball, tmp_path):
 
 
 def test_resimulation_adds_outcome_scores_and_a_small_error_for_a_faithful_model(ball, tmp_path):
-    resimulate = _script("resimulate")
+    resimulate = load_script("resimulate")
     _, truth, train = ball
     result, samples = evaluate.evaluate(truth, train, {"perfect": RegionSampler(truth)}, {"method": "perfect"}, seed=2)
     path = evaluate.write_eval(tmp_path / "eval.json", result, samples)
@@ -133,7 +123,7 @@ def test_evaluation_modules_never_import_warp():
 
 
 def test_jsd_floor_separates_invalid_mass_from_shape(ball, tmp_path):
-    jsd_floor = _script("jsd_floor")
+    jsd_floor = load_script("jsd_floor")
     _, truth, train = ball
     result, samples = evaluate.evaluate(truth, train, {"perfect": RegionSampler(truth)}, {"method": "perfect"}, seed=3)
     path = evaluate.write_eval(tmp_path / "eval.json", result, samples)

@@ -4,6 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.script_module import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -28,19 +30,10 @@ def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     assert not any(l.startswith(("generate", "evaluate")) for l in labels)
 
 
-def _reproduce_module():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("reproduce_script", ROOT / "scripts" / "reproduce.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_per_task_settings_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
     from tests.train_data import write_tiny
 
-    rep = _reproduce_module()
+    rep = load_script("reproduce")
     write_tiny(tmp_path / "sparse.h5", num_states=2, per_state=6, image_size=16)
     log = rep.Log(tmp_path, {})
     cfg = dict(rep.QUICK, steps=None, ae_steps=2,
