@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -30,27 +29,27 @@ KERNEL_DRAWS = 10_000
 
 def floor(eval_json, bandwidths: list[float]) -> list[dict]:
     """Per test state: {row: (JSD, JSD of its valid samples only, validity)} and {bandwidth: (JSD, validity)}."""
-    path = Path(eval_json) / "eval.json" if Path(eval_json).is_dir() else Path(eval_json)
-    truth = load_truth(read_eval(path)["dense"])
-    saved = np.load(samples_path(path))
+    ev = read_eval(eval_json)  # a folder means its eval.json; ev["_path"] is the file read
+    truth = load_truth(ev["dense"])
+    saved = np.load(samples_path(ev["_path"]))
     low, high = -np.ones(len(truth.low)), np.ones(len(truth.low))
     jsd = lambda a, b: metrics.jensen_shannon(a, b, low, high, JSD_BINS)
     rng = np.random.default_rng(0)
     out = []
     for s, state in enumerate(truth.states):
         dense = state.actions  # the truth half, already normalised
-        rows, kernels = {}, {}
+        rows, kernels, sizes = {}, {}, {}
         for row in sorted({k.split("/")[0] for k in saved.files if k.endswith(f"/{s}/actions")} - {"truth"}):
-            raw = saved[f"{row}/{s}/actions"]
+            raw = saved[f"{row}/{s}/actions"]  # an npz read: once per row
             valid = state.region.component(raw) >= 0
             norm = truth.normalize(raw)
-            rows[row] = (jsd(norm, dense), jsd(norm[valid], dense), float(valid.mean()))
+            rows[row], sizes[row] = (jsd(norm, dense), jsd(norm[valid], dense), float(valid.mean())), len(raw)
         if f"train/{s}/actions" in saved.files:
             train = truth.normalize(saved[f"train/{s}/actions"])
             for h in bandwidths:
                 draw = train[rng.integers(0, len(train), KERNEL_DRAWS)] + h * rng.normal(size=(KERNEL_DRAWS, train.shape[1]))
                 kernels[h] = (jsd(draw, dense), float((state.region.component(truth.denormalize(draw)) >= 0).mean()))
-        out.append({"n": len(dense), "rows": rows, "kernels": kernels, "sizes": {r: len(saved[f"{r}/{s}/actions"]) for r in rows}})
+        out.append({"n": len(dense), "rows": rows, "kernels": kernels, "sizes": sizes})
     return out
 
 

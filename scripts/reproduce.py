@@ -28,7 +28,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 # Extra rows beyond the seed: a name usable in --methods -> (the trainer's method, its config overrides).
 VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/results.md)
-# Per-task settings of the full run, measured on ball (docs/results.md, "Ball trainer exploration"): every
+# Per-task settings of the full run, measured on ball (docs/results.md, "Last screens" and "Third session"): every
 # method trains 24,000 steps; the ndiv rows draw 128 samples per state (validity 0.906 over 3 seeds, against
 # 0.779 at the trainer's 32). The baselines keep 32: at 128 the cGAN's discriminator died (validity 0) and the
 # cVAE did not change (JSD 0.154 against 0.157). {task: {trainer method or "*": fit options}}.
