@@ -29,17 +29,20 @@ def generate(
                                                    "for `ndiv-data merge` (docs/scaling.md)."),
     seen_states: int = typer.Option(0, help="K > 0: also OUT/dense_seen.h5, dense rows of the first K training "
                                             "states (the seen-states evaluation; multi-state tasks)."),
+    cells: Optional[str] = typer.Option(None, help="Rope and roller: the hidden cells are `shared` by every state "
+                                                   "(default) or drawn `per_state` (specs/tasks.md)."),
 ) -> None:
     """Write OUT/sparse.h5 and OUT/dense.h5 (with JSON sidecars) for TASK."""
     from ndiv_data.build import GenerateRequest, generate as build, seen_states_note
     from ndiv_data.io.merge import parse_shard
     from ndiv_data.sim.warp_setup import warp_device
-    from ndiv_data.tasks import get_task
+    from ndiv_data.tasks import task_overrides
 
-    get_task(task)
+    overrides = task_overrides(task, cells)
     req = GenerateRequest(task=task, out=out or Path("data") / task, n=n, dense_n=dense_n, dense=dense,
                           states=states, test_states=test_states, seed=seed, image_size=image_size,
-                          device=device, workers=workers, shard=parse_shard(shard), seen_states=seen_states)
+                          device=device, workers=workers, shard=parse_shard(shard), seen_states=seen_states,
+                          task_overrides=overrides)
     warp_device(device)
     req.check()
     note = seen_states_note(req)

@@ -45,6 +45,9 @@ class CapsuleParams:
     max_steps: int = 8000  # 8 s; a capsule not at rest by then has no next state
     rest_speed: float = 1e-3  # m/s, for the centre and for the surface speeds of yaw and roll
     rest_steps: int = 10
+    # the task's hidden valid set and images (not read by the kernels); specs/tasks.md
+    cells: str = "shared"  # shared: one set of cells for every state, in the capsule's own frame; per_state: each its own
+    show_keepout: bool = True  # draw the keep-out disc in the state images
 
     def masses(self) -> tuple[float, float]:
         """(cylinder, both caps) masses of a uniform capsule."""

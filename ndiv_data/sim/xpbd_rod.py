@@ -59,6 +59,9 @@ class RodParams:
     max_steps: int = 3000  # 3 s; a rope not at rest by then has no next state
     rest_speed: float = 1e-3  # m/s
     rest_steps: int = 10
+    # the task's hidden valid set and images (not read by the kernels); specs/tasks.md
+    cells: str = "shared"  # shared: one set of cells for every state, in the rope's own frame; per_state: each its own
+    show_keepout: bool = True  # draw the keep-out disc in the state images
 
     @property
     def rest_length(self) -> float:

@@ -21,3 +21,15 @@ def get_task(name: str, **overrides):
 
 def task_names() -> list[str]:
     return sorted(REGISTRY)
+
+
+def task_overrides(name: str, cells: str | None = None) -> dict:
+    """The task parameters a user chose on the command line, checked against the task (one NdivError line)."""
+    task = get_task(name)
+    if cells is None:
+        return {}
+    if not hasattr(task.params, "cells"):
+        raise NdivError(f"--cells is for the tasks with hidden cells per state (rope, roller), not {name}")
+    get_task(name, cells=cells)  # checks the mode
+    return {"cells": cells}
+

@@ -10,6 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ndiv_data import render
+from ndiv_data.errors import NdivError
+
 # Independent random streams, keyed by purpose, so that (seed, purpose, state id, block) fixes
 # every draw whatever the number of workers or shards (np.random.SeedSequence spawn keys).
 STREAM_STATE = 1
@@ -17,6 +20,14 @@ STREAM_REGION = 2
 STREAM_SPARSE = 3
 STREAM_DENSE = 4
 STREAM_SPLIT = 5
+CELL_MODES = ("shared", "per_state")
+KEEPOUT_RGB = (120, 120, 120)
+
+
+def check_cells(params) -> None:
+    """A task's `cells` parameter must name a mode; one NdivError line otherwise."""
+    if params.cells not in CELL_MODES:
+        raise NdivError(f"unknown cells {params.cells!r} (choose one of {', '.join(CELL_MODES)})")
 
 
 def rng_for(seed: int, *key: int) -> np.random.Generator:
@@ -106,7 +117,20 @@ class Task:
         return np.asarray(self.make_state(rng_for(seed, STREAM_STATE, state_id)), dtype=np.float32)
 
     def region_for(self, seed: int, state_id: int, state: np.ndarray):
-        return self.make_region(state, rng_for(seed, STREAM_REGION, state_id))
+        """The hidden valid set of a state. With `cells = "shared"` its cells come from one stream of the seed,
+        the same for every state (the state still shapes the set through the outcome limits); with
+        "per_state" from the state id's own stream."""
+        key = (STREAM_REGION,) if getattr(self.params, "cells", "per_state") == "shared" else (STREAM_REGION, state_id)
+        return self.make_region(state, rng_for(seed, *key))
+
+    def draw_keepouts(self, images: np.ndarray, states: np.ndarray) -> None:
+        """Paint each state's keep-out disc (grey) into its image in place, when `show_keepout` is set."""
+        if not getattr(self.params, "show_keepout", False):
+            return
+        view, size = self.view_half(), images.shape[1]
+        for img, state in zip(images, states):
+            x, y, r = self.keepout(state)
+            render.disc(img, render.world_to_pixel(np.array([x, y]), view, size), r, view, KEEPOUT_RGB)
 
     def sample_box(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.uniform(self.action_low, self.action_high, size=(n, self.action_dim))

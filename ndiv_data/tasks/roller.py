@@ -17,7 +17,7 @@ from ndiv_data import render
 from ndiv_data.constraints import BoxesKeepOut, keepout_disc, keepout_rows, outside_discs
 from ndiv_data.sim import rigid_capsule
 from ndiv_data.sim.rigid_capsule import CapsuleParams
-from ndiv_data.tasks.base import StateField, Task
+from ndiv_data.tasks.base import StateField, Task, check_cells
 
 NUM_CELLS = 4
 IMPULSE_RANGE = (0.01, 0.1)  # N s
@@ -42,6 +42,7 @@ class RollerTask(Task):
 
     def __init__(self, **overrides):
         self.params = CapsuleParams(**overrides)
+        check_cells(self.params)
         p = self.params
         self.action_low = np.array([-0.5 * p.length, -HEIGHT_FRACTION * p.radius, -np.pi, IMPULSE_RANGE[0]])
         self.action_high = np.array([0.5 * p.length, HEIGHT_FRACTION * p.radius, np.pi, IMPULSE_RANGE[1]])
@@ -108,7 +109,7 @@ class RollerTask(Task):
         return np.concatenate([cap(ends[:, 1], head), cap(ends[:, 0], tail)], axis=1)
 
     def render(self, states: np.ndarray, size: int) -> np.ndarray:
-        """The capsule from above, its marked (+axis) end a red dot."""
+        """The capsule from above, its marked (+axis) end a red dot, and the keep-out disc grey (`show_keepout`)."""
         p = self.params
         view = self.view_half()
         states = np.asarray(states)
@@ -116,6 +117,7 @@ class RollerTask(Task):
         out[:] = render.table_image(size, view, p.half_extent)
         outline = render.world_to_pixel(self._outlines(states), view, size)
         heads = render.world_to_pixel(rigid_capsule.capsule_axis_points(states, p, 2)[:, 1], view, size)
+        self.draw_keepouts(out, states)
         for k in range(len(states)):
             render.fill_polygon(out[k], outline[k], CAPSULE_RGB)
             render.disc(out[k], heads[k], 0.6 * p.radius, view, END_RGB)

@@ -16,7 +16,7 @@ from ndiv_data import render
 from ndiv_data.constraints import BoxesKeepOut, keepout_disc, keepout_rows, outside_discs
 from ndiv_data.sim import xpbd_rod
 from ndiv_data.sim.xpbd_rod import RodParams
-from ndiv_data.tasks.base import StateField, Task
+from ndiv_data.tasks.base import StateField, Task, check_cells
 
 NUM_CELLS = 4
 IMPULSE_RANGE = (0.003, 0.03)  # N s
@@ -36,6 +36,7 @@ class RopeTask(Task):
 
     def __init__(self, **overrides):
         self.params = RodParams(**overrides)
+        check_cells(self.params)
         n = self.params.num_particles
         self.action_low = np.array([0.0, -np.pi, IMPULSE_RANGE[0]])
         self.action_high = np.array([self.params.length, np.pi, IMPULSE_RANGE[1]])
@@ -134,7 +135,7 @@ class RopeTask(Task):
 
     def render(self, states: np.ndarray, size: int) -> np.ndarray:
         """The rope as a filled stroke of its true width (plus a 1-pixel centre line, so that the sharpest
-        bends, where the stroke's inner edge folds over, stay filled), its end 0 marked by a red dot."""
+        bends, where the stroke's inner edge folds over, stay filled), its end 0 marked by a red dot, and the keep-out disc grey (`show_keepout`)."""
         p = self.params
         view = self.view_half()
         points = np.asarray(states, np.float64).reshape(len(states), p.num_particles, 2)
@@ -142,6 +143,7 @@ class RopeTask(Task):
         out[:] = render.table_image(size, view, p.half_extent)
         outline = render.world_to_pixel(render.stroke_outline(points, 0.5 * p.width), view, size)
         centre = render.world_to_pixel(points, view, size)
+        self.draw_keepouts(out, states)
         for k in range(len(points)):
             render.fill_polygon(out[k], outline[k], ROPE_RGB)
             render.polyline(out[k], centre[k], 1, ROPE_RGB)
