@@ -30,9 +30,13 @@ HERE = Path(__file__).resolve().parent
 VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/results.md)
 # Per-task settings of the full run, measured on ball (docs/results.md, "Last screens" and "Third session"): every
 # method trains 24,000 steps; the ndiv rows draw 128 samples per state (validity 0.906 over 3 seeds, against
-# 0.779 at the trainer's 32). The baselines keep 32: at 128 the cGAN's discriminator died (validity 0) and the
-# cVAE did not change (JSD 0.154 against 0.157). {task: {trainer method or "*": fit options}}.
-TUNED = {"ball": {"*": ["--steps", "24000"], "ndiv": ["--set", "samples_per_state=128"]}}
+# 0.779 at the trainer's 32) and see the real actions through instance noise of std 0.01 (3 seeds: JSD 0.064
+# against 0.072, every seed's validity >= 0.9). The baselines keep 32 samples and no noise: at 128 the cGAN's
+# discriminator died (validity 0), and with the noise too; the cVAE changed with neither (JSD 0.154 and 0.151,
+# against 0.157). On rope (shared cells, one seed, "Fourth session") the noise helped ndiv's JSD, SW and coverage
+# at the defaults' 16,000 steps; roller keeps the defaults. {task: {trainer method or "*": fit options}}.
+TUNED = {"ball": {"*": ["--steps", "24000"], "ndiv": ["--set", "samples_per_state=128", "--set", "real_noise=0.01"]},
+         "rope": {"ndiv": ["--set", "real_noise=0.01"]}}
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000, "tuned": TUNED}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
