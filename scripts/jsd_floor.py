@@ -8,6 +8,9 @@ evaluation's samples file it prints, against the dense truth of that state (norm
   row's JSD comes from how its density is shaped inside the valid set, not from invalid samples);
 - the `train` actions smoothed by a Gaussian kernel of each bandwidth (10,000 draws): what a model that
   only blurs its training sample would score, JSD and validity.
+- for 2-D actions, where each row's JSD sits: the share from bins wholly inside the valid set, cut by its
+  boundary, and wholly outside it, with the row's and the truth's mass there; and the row's mass per
+  component of the valid set against the truth's;
 The samples file may keep fewer samples per row than the evaluation drew (2,000 of 10,000 in a full
 run), so a row's JSD here sits a little above its table value: fewer samples, more histogram noise.
 """
@@ -38,19 +41,49 @@ def floor(eval_json, bandwidths: list[float]) -> list[dict]:
     out = []
     for s, state in enumerate(truth.states):
         dense = state.actions  # the truth half, already normalised
-        rows, kernels, sizes = {}, {}, {}
+        rows, kernels, sizes, splits = {}, {}, {}, {}
+        inside = bin_inside_fraction(truth, state) if dense.shape[1] == 2 else None
         for row in sorted({k.split("/")[0] for k in saved.files if k.endswith(f"/{s}/actions")} - {"truth"}):
             raw = saved[f"{row}/{s}/actions"]  # an npz read: once per row
             valid = state.region.component(raw) >= 0
             norm = truth.normalize(raw)
             rows[row], sizes[row] = (jsd(norm, dense), jsd(norm[valid], dense), float(valid.mean())), len(raw)
+            if inside is not None:
+                splits[row] = boundary_split(norm, dense, inside) | {
+                    "components": component_mass(state.region, raw), "truth_components": component_mass(
+                        state.region, truth.denormalize(dense))}
         if f"train/{s}/actions" in saved.files:
             train = truth.normalize(saved[f"train/{s}/actions"])
             for h in bandwidths:
                 draw = train[rng.integers(0, len(train), KERNEL_DRAWS)] + h * rng.normal(size=(KERNEL_DRAWS, train.shape[1]))
                 kernels[h] = (jsd(draw, dense), float((state.region.component(truth.denormalize(draw)) >= 0).mean()))
-        out.append({"n": len(dense), "rows": rows, "kernels": kernels, "sizes": sizes})
+        out.append({"n": len(dense), "rows": rows, "kernels": kernels, "sizes": sizes, "splits": splits})
     return out
+
+
+def bin_inside_fraction(truth, state, sub: int = 10) -> np.ndarray:
+    """Per bin of the JSD grid (flat, in the metric's order): the valid fraction of its sub x sub points."""
+    centres = -1.0 + (np.arange(JSD_BINS * sub) + 0.5) * 2.0 / (JSD_BINS * sub)
+    a, b = np.meshgrid(centres, centres, indexing="ij")
+    ok = state.region.component(truth.denormalize(np.stack([a.ravel(), b.ravel()], axis=1))) >= 0
+    return ok.reshape(JSD_BINS, sub, JSD_BINS, sub).mean(axis=(1, 3)).ravel()
+
+
+def boundary_split(norm: np.ndarray, dense: np.ndarray, inside: np.ndarray) -> dict:
+    """{kind: (JSD share, row's mass, truth's mass)} over bins wholly inside, cut by the boundary, wholly outside."""
+    low, high = -np.ones(2), np.ones(2)
+    p, q = (metrics._histogram(x, low, high, JSD_BINS) for x in (norm, dense))
+    m = 0.5 * (p + q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        term = 0.5 * (np.where(p > 0, p * np.log2(p / m), 0.0) + np.where(q > 0, q * np.log2(q / m), 0.0))
+    kinds = {"inside": inside == 1.0, "boundary": (inside > 0) & (inside < 1), "outside": inside == 0.0}
+    return {k: (float(term[b].sum()), float(p[b].sum()), float(q[b].sum())) for k, b in kinds.items()}
+
+
+def component_mass(region, raw: np.ndarray) -> np.ndarray:
+    """The fraction of `raw` (physical units) in each component of the region."""
+    comp = region.component(raw)
+    return np.bincount(comp[comp >= 0], minlength=region.num_components) / len(raw)
 
 
 def print_floor(states: list[dict]) -> None:
@@ -58,6 +91,11 @@ def print_floor(states: list[dict]) -> None:
         print(f"state {s}: dense truth n = {st['n']}")
         for row, (j, jv, v) in st["rows"].items():
             print(f"  {row:16s} n = {st['sizes'][row]:5d}  JSD {j:.3f}  valid only {jv:.3f}  validity {v:.3f}")
+        for row, split in st["splits"].items():
+            parts = "  ".join(f"{k} {split[k][0]:.3f} (mass {split[k][1]:.3f} vs {split[k][2]:.3f})"
+                              for k in ("inside", "boundary", "outside"))
+            mass = " ".join(f"{a:.3f}/{b:.3f}" for a, b in zip(split["components"], split["truth_components"]))
+            print(f"  {row:16s} JSD by bins: {parts};  mass per component (row/truth): {mass}")
         for h, (j, v) in st["kernels"].items():
             print(f"  train, kernel h = {h:<5g} JSD {j:.3f}  validity {v:.3f}")
 

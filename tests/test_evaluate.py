@@ -135,3 +135,10 @@ def test_jsd_floor_separates_invalid_mass_from_shape(ball, tmp_path):
     assert uniform[2] < 0.5 and uniform[1] < 0.5 * uniform[0]  # most of its JSD is invalid mass
     assert abs(kernels[0.0][0] - rows["train"][0]) < 0.03 and kernels[0.0][1] == 1.0  # h = 0 redraws train
     assert kernels[0.5][1] < kernels[0.02][1] and kernels[0.5][0] > kernels[0.02][0]  # a wide kernel spills out
+    splits = state["splits"]  # ball's actions are 2-D: the JSD split by bin kind
+    for row, (j, _, v) in rows.items():
+        assert abs(sum(splits[row][k][0] for k in ("inside", "boundary", "outside")) - j) < 1e-9
+        assert abs(sum(splits[row][k][1] for k in ("inside", "boundary", "outside")) - 1.0) < 1e-9
+        assert abs(splits[row]["components"].sum() - v) < 1e-9  # the valid mass, spread over the components
+    assert splits["perfect"]["outside"][1] == 0.0 and splits["uniform"]["outside"][1] > 0.5
+    np.testing.assert_allclose(splits["perfect"]["components"], splits["perfect"]["truth_components"], atol=0.03)
