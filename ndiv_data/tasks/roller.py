@@ -6,8 +6,9 @@ A state is a capsule at rest on the table, (x, y, theta); the action is a horizo
 angle from the capsule's left normal (turning towards the marked end), and how hard. The capsule
 slides along its axis, rolls across it and spins about the vertical (ndiv_data/sim/rigid_capsule.py);
 next_state is its pose at rest. The hidden valid set: four boxes in the action space, disjoint in
-push_angle, and outcome limits checked by simulation: the capsule comes to rest wholly on the table
-and clear of a keep-out disc (specs/tasks.md).
+push_angle (shared by every state of a seed unless `cells = "per_state"`), and outcome limits checked
+by simulation: the capsule comes to rest wholly on the table and clear of a keep-out disc, drawn in
+the image (specs/tasks.md).
 """
 from __future__ import annotations
 
@@ -69,7 +70,7 @@ class RollerTask(Task):
                             keepout=self.keepout(state)[None])
 
     def keepout(self, state: np.ndarray) -> np.ndarray:
-        """The hidden keep-out disc (x, y, r) of a state, a function of the state alone: radius 5-10 cm,
+        """The keep-out disc (x, y, r) of a state, a function of the state alone: radius 5-10 cm,
         5-25 cm from the capsule's surface, on the table."""
         p = self.params
         axis = rigid_capsule.capsule_axis_points(np.asarray(state)[None], p, 9)[0]

@@ -5,8 +5,9 @@ A state is a rope of P particles at rest on the table (positions in metres); the
 (the angle from the rope's local left normal, turning towards its tangent) and how hard. The rope is
 simulated with XPBD until it is at rest (ndiv_data/sim/xpbd_rod.py); next_state is its particle
 positions then. The hidden valid set: four boxes in the action space, disjoint in contact_arc (each a
-direction cone and an impulse band), and outcome limits checked by simulation: the rope stays on the
-table, out of a keep-out disc, does not touch itself and is not overstretched (specs/tasks.md).
+direction cone and an impulse band; shared by every state of a seed unless `cells = "per_state"`), and
+outcome limits checked by simulation: the rope stays on the table, out of a keep-out disc (drawn in the
+image), does not touch itself and is not overstretched (specs/tasks.md).
 """
 from __future__ import annotations
 
@@ -105,7 +106,7 @@ class RopeTask(Task):
                             keepout=self.keepout(state)[None])
 
     def keepout(self, state: np.ndarray) -> np.ndarray:
-        """The hidden keep-out disc (x, y, r) of a state, a function of the state alone: radius 5-9 cm,
+        """The keep-out disc (x, y, r) of a state, a function of the state alone: radius 5-9 cm,
         4-12 cm from the rope, on the table."""
         points = np.asarray(state).reshape(-1, 2)
         return keepout_disc(state, points, self.params.half_extent, radius=(0.05, 0.09), gap=(0.04, 0.12))
