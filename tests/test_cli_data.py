@@ -26,7 +26,7 @@ def call(argv, capsys):
     (["generate", "ball", "--seed", "-1"], "--seed must be non-negative"),
     (["generate", "ball", "--device", "tpu"], "device 'tpu' is not available"),
     (["generate", "ball", "--bogus"], "No such option: --bogus"),
-    (["generate", "ball", "--cells", "shared"], "--cells is for the tasks with hidden cells per state"),
+    (["generate", "ball", "--cells", "shared"], "--cells is for the tasks with hidden cells (roller, rope), not ball"),
     (["generate", "rope", "--cells", "some"], "unknown cells 'some' (choose one of shared, per_state)"),
     (["info", "/no/such/file.h5"], "no such file: /no/such/file.h5"),
 ])

@@ -29,7 +29,7 @@ def task_overrides(name: str, cells: str | None = None) -> dict:
     if cells is None:
         return {}
     if not hasattr(task.params, "cells"):
-        raise NdivError(f"--cells is for the tasks with hidden cells per state (rope, roller), not {name}")
+        with_cells = ", ".join(n for n in task_names() if hasattr(get_task(n).params, "cells"))
+        raise NdivError(f"--cells is for the tasks with hidden cells ({with_cells}), not {name}")
     get_task(name, cells=cells)  # checks the mode
     return {"cells": cells}
-
