@@ -73,14 +73,27 @@ def _histogram(x: np.ndarray, low: np.ndarray, high: np.ndarray, bins: int) -> n
     return counts / counts.sum()
 
 
+def _kl_terms(a: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Per bin a log2(a / m), 0 where a = 0 (0 log 0 = 0; where a > 0 the mixture m is > 0 too, so no
+    epsilon is needed)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(a > 0, a * np.log2(a / m), 0.0)
+
+
 def _jsd_hist(p: np.ndarray, q: np.ndarray) -> float:
     m = 0.5 * (p + q)
-
-    def kl(a):
-        nz = a > 0  # 0 log 0 = 0; where a > 0 the mixture is > 0 too, so no epsilon is needed
-        return float((a[nz] * np.log2(a[nz] / m[nz])).sum())
-
+    kl = lambda a: float(_kl_terms(a, m)[a > 0].sum())
     return max(0.5 * kl(p) + 0.5 * kl(q), 0.0)
+
+
+def jsd_by_bin(x, y, low, high, bins: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For d <= 2: the histograms p, q of `jensen_shannon` (flat, bins^d) and each bin's share of it."""
+    x, y = _as_2d(x), _as_2d(y)
+    if x.shape[1] > 2:
+        raise ValueError(f"jsd_by_bin needs at most 2 dimensions, got {x.shape[1]}")
+    p, q = _histogram(x, low, high, bins), _histogram(y, low, high, bins)
+    m = 0.5 * (p + q)
+    return p, q, 0.5 * (_kl_terms(p, m) + _kl_terms(q, m))
 
 
 def jensen_shannon(x, y, low, high, bins: int = 20) -> float:

@@ -43,6 +43,7 @@ def floor(eval_json, bandwidths: list[float]) -> list[dict]:
         dense = state.actions  # the truth half, already normalised
         rows, kernels, sizes, splits = {}, {}, {}, {}
         inside = bin_inside_fraction(truth, state) if dense.shape[1] == 2 else None
+        truth_mass = component_mass(state.region, truth.denormalize(dense)) if inside is not None else None
         for row in sorted({k.split("/")[0] for k in saved.files if k.endswith(f"/{s}/actions")} - {"truth"}):
             raw = saved[f"{row}/{s}/actions"]  # an npz read: once per row
             valid = state.region.component(raw) >= 0
@@ -50,8 +51,7 @@ def floor(eval_json, bandwidths: list[float]) -> list[dict]:
             rows[row], sizes[row] = (jsd(norm, dense), jsd(norm[valid], dense), float(valid.mean())), len(raw)
             if inside is not None:
                 splits[row] = boundary_split(norm, dense, inside) | {
-                    "components": component_mass(state.region, raw), "truth_components": component_mass(
-                        state.region, truth.denormalize(dense))}
+                    "components": component_mass(state.region, raw), "truth_components": truth_mass}
         if f"train/{s}/actions" in saved.files:
             train = truth.normalize(saved[f"train/{s}/actions"])
             for h in bandwidths:
@@ -71,11 +71,7 @@ def bin_inside_fraction(truth, state, sub: int = 10) -> np.ndarray:
 
 def boundary_split(norm: np.ndarray, dense: np.ndarray, inside: np.ndarray) -> dict:
     """{kind: (JSD share, row's mass, truth's mass)} over bins wholly inside, cut by the boundary, wholly outside."""
-    low, high = -np.ones(2), np.ones(2)
-    p, q = (metrics._histogram(x, low, high, JSD_BINS) for x in (norm, dense))
-    m = 0.5 * (p + q)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        term = 0.5 * (np.where(p > 0, p * np.log2(p / m), 0.0) + np.where(q > 0, q * np.log2(q / m), 0.0))
+    p, q, term = metrics.jsd_by_bin(norm, dense, -np.ones(2), np.ones(2), JSD_BINS)
     kinds = {"inside": inside == 1.0, "boundary": (inside > 0) & (inside < 1), "outside": inside == 0.0}
     return {k: (float(term[b].sum()), float(p[b].sum()), float(q[b].sum())) for k, b in kinds.items()}
 

@@ -70,6 +70,17 @@ def test_jsd_above_two_dims_is_the_mean_over_coordinate_pairs():
     assert with_3 > 3 * metrics.jensen_shannon(x[:, :3], y[:, :3], -1, 1)
 
 
+def test_jsd_by_bin_splits_jensen_shannon_over_its_histogram_bins():
+    rng = np.random.default_rng(9)
+    x, y = rng.normal(0, 0.3, (2000, 2)), rng.uniform(-1, 1, (3000, 2))
+    p, q, share = metrics.jsd_by_bin(x, y, -1, 1, 20)
+    assert p.shape == q.shape == share.shape == (400,) and p.sum() == pytest.approx(1) and q.sum() == pytest.approx(1)
+    assert (share >= 0).all() and share.sum() == pytest.approx(metrics.jensen_shannon(x, y, -1, 1, 20), abs=1e-12)
+    assert share[(p > 0) & (q == 0)] == pytest.approx(0.5 * p[(p > 0) & (q == 0)])  # a bin only x fills: p/2
+    with pytest.raises(ValueError, match="at most 2"):
+        metrics.jsd_by_bin(rng.uniform(size=(10, 3)), rng.uniform(size=(10, 3)), 0, 1)
+
+
 def test_sliced_wasserstein_closed_forms_and_pot():
     rng = np.random.default_rng(6)
     x = rng.standard_normal((3000, 1))
