@@ -34,9 +34,11 @@ VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent wit
 # against 0.072, every seed's validity >= 0.9). The baselines keep 32 samples and no noise: at 128 the cGAN's
 # discriminator died (validity 0), and with the noise too; the cVAE changed with neither (JSD 0.154 and 0.151,
 # against 0.157). On rope (shared cells, one seed, "Fourth session") the noise helped ndiv's JSD, SW and coverage
-# at the defaults' 16,000 steps; roller keeps the defaults. {task: {trainer method or "*": fit options}}.
+# at the defaults' 16,000 steps; on roller (3 seeds, "Fourth session: instance noise on roller") it took ndiv's SW
+# from 0.140 to 0.116 and its JSD from 0.200 to 0.183. {task: {trainer method or "*": fit options}}.
 TUNED = {"ball": {"*": ["--steps", "24000"], "ndiv": ["--set", "samples_per_state=128", "--set", "real_noise=0.01"]},
-         "rope": {"ndiv": ["--set", "real_noise=0.01"]}}
+         "rope": {"ndiv": ["--set", "real_noise=0.01"]},
+         "roller": {"ndiv": ["--set", "real_noise=0.01"]}}
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000, "tuned": TUNED}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
