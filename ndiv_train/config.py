@@ -49,8 +49,6 @@ class TrainConfig:
     ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss
     ndiv_alpha: float = 0.8
     ms_lambda: float = 1.0  # msgan: weight of the mode-seeking term (Mao et al. use 1)
-    energy_lambda: float = 0.0  # GAN methods, > 0: G's loss adds this times the energy distance between each
-    # state's N real (noised) and N generated actions (losses.energy_distance; a labelled extra row, "+energy")
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
     real_noise: float = 0.0  # > 0: N(0, std^2) noise on the real actions of each step (normalised box),
     # "instance noise": G (or the cVAE) then fits the training actions smoothed by that kernel
@@ -69,9 +67,8 @@ class TrainConfig:
 
     @property
     def label(self) -> str:
-        """The run's row in evaluation tables: the method, marked when its latent has a discrete part and
-        when G's loss has the energy term."""
-        return self.method + ("+codes" if self.latent_codes else "") + ("+energy" if self.energy_lambda else "")
+        """The run's row in evaluation tables: the method, marked when its latent has a discrete part."""
+        return f"{self.method}+codes" if self.latent_codes else self.method
 
     def ema_decay(self, step: int) -> float:
         """The moving average's decay after 0-based global `step`: min(ema, (1 + k) / (10 + k)) with k
@@ -94,8 +91,6 @@ class TrainConfig:
             raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
         if self.latent_codes and self.method == "vae":
             raise NdivError("latent_codes is for the GAN methods: the cVAE's posterior is a Gaussian (set latent_codes=0)")
-        if self.energy_lambda and self.method == "vae":
-            raise NdivError("energy_lambda is for the GAN methods: the cVAE fits by reconstruction (set energy_lambda=0)")
         if not 0 <= self.ema < 1:
             raise NdivError(f"ema must lie in [0, 1), got {self.ema}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
@@ -105,7 +100,7 @@ class TrainConfig:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
-        for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "energy_lambda", "kl_weight", "real_noise"):
+        for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

@@ -5,14 +5,13 @@ import torch
 import torch.nn.functional as F
 
 
-def pairwise_distance(x: torch.Tensor, y: torch.Tensor | None = None) -> torch.Tensor:
-    """Euclidean distances (..., N, M) between the rows of x (..., N, d) and of y (..., M, d) (y = x if None).
+def pairwise_distance(x: torch.Tensor) -> torch.Tensor:
+    """Euclidean distances (..., N, N) between the rows of x (..., N, d).
 
     sqrt has an infinite derivative at 0 (the diagonal, identical samples); there the distance is
     set to 0 with a zero gradient, so identical samples never produce NaN.
     """
-    y = x if y is None else y
-    squared = (x.unsqueeze(-2) - y.unsqueeze(-3)).pow(2).sum(-1)
+    squared = (x.unsqueeze(-2) - x.unsqueeze(-3)).pow(2).sum(-1)
     positive = squared > 0
     return torch.where(positive, torch.sqrt(torch.where(positive, squared, torch.ones_like(squared))), 0.0)
 
@@ -37,20 +36,6 @@ def ndiv_loss(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Ten
     off_diagonal = ~torch.eye(n, dtype=torch.bool, device=z.device)
     hinge = F.relu(alpha * dz - da) * off_diagonal
     return hinge.sum((-2, -1)).div(n * n - n).mean()
-
-
-def energy_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Energy distance (Szekely & Rizzo) between the samples x (..., N, d) and y (..., M, d) of each
-    leading index, averaged over it: 2 E|x - y| - E|x - x'| - E|y - y'|, the within-set means over
-    the N^2 - N (M^2 - M) pairs i != j (unbiased). 0 in expectation iff the distributions are equal;
-    unlike the ndiv term it sees the real samples, so it pulls G's density out to the support's edges."""
-    n, m = x.shape[-2], y.shape[-2]
-    if n < 2 or m < 2:
-        raise ValueError(f"energy_distance needs at least 2 samples on each side, got {tuple(x.shape)} and {tuple(y.shape)}")
-    cross = pairwise_distance(x, y).mean((-2, -1))
-    within_x = pairwise_distance(x).sum((-2, -1)) / (n * n - n)  # the diagonal is 0
-    within_y = pairwise_distance(y).sum((-2, -1)) / (m * m - m)
-    return (2 * cross - within_x - within_y).mean()
 
 
 def mode_seeking_loss(z: torch.Tensor, a: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:

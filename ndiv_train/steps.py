@@ -40,8 +40,7 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
 def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
     """d_steps D updates (each on fresh states, rows and latents) then one G update on the last
     D update's states and latents; ndiv adds lambda * ndiv_loss, msgan ms_lambda * mode_seeking_loss
-    (both within each state's group of N); energy_lambda > 0 adds that times the energy distance
-    between each state's N real (noised) and N generated actions."""
+    (both within each state's group of N)."""
     for _ in range(cfg.d_steps):
         k, state_rows = data.draw_states(cfg.states_per_step, gen)
         rows = data.draw_rows(k, cfg.samples_per_state, gen)
@@ -67,10 +66,6 @@ def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
         ms = losses.mode_seeking_loss(z, fake)
         g_loss = g_adv + cfg.ms_lambda * ms
         out["ms"] = ms.detach()
-    if cfg.energy_lambda > 0:
-        ed = losses.energy_distance(real, fake)
-        g_loss = g_loss + cfg.energy_lambda * ed
-        out["energy"] = ed.detach()
     opts["gen"].zero_grad(set_to_none=True)
     g_loss.backward()
     opts["gen"].step()

@@ -195,18 +195,6 @@ def test_latent_codes_add_one_hot_dims_and_mark_the_row(tiny, tmp_path):
         train(tiny, tmp_path / "v", method="vae", latent_codes=2)
 
 
-def test_energy_term_is_logged_changes_g_and_marks_the_row(tiny, tmp_path):
-    train(tiny, tmp_path / "plain", method="ndiv", ae_steps=5, steps=10)
-    train(tiny, tmp_path / "e", method="ndiv", ae_steps=5, steps=10, energy_lambda=1.0)
-    assert load_run(tmp_path / "e").config.label == "ndiv+energy"
-    energy = [float(r["energy"]) for r in read_log(tmp_path / "e" / "metrics.csv") if r["energy"]]
-    assert energy and all(np.isfinite(energy))
-    a, b = _final_models(tmp_path / "plain")["gen"], _final_models(tmp_path / "e")["gen"]
-    assert any(not torch.equal(a[k], b[k]) for k in a)  # same seed: only the term differs
-    with pytest.raises(NdivError, match="energy_lambda"):
-        train(tiny, tmp_path / "v", method="vae", energy_lambda=1.0)
-
-
 def test_real_noise_is_a_seeded_gaussian_kernel_on_the_real_actions():
     from types import SimpleNamespace
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from ndiv_train.losses import (d_hinge_loss, energy_distance, g_hinge_loss, kl_standard_normal, l2_loss,
-                               mode_seeking_loss, ndiv_loss, pairwise_distance, row_normalized, vae_loss)
+from ndiv_train.losses import (d_hinge_loss, g_hinge_loss, kl_standard_normal, l2_loss, mode_seeking_loss,
+                               ndiv_loss, pairwise_distance, row_normalized, vae_loss)
 
 
 def test_pairwise_distance_values():
@@ -111,29 +111,3 @@ def test_mode_seeking_loss_hand_computed():
     z = torch.tensor([[0.0], [0.5], [0.5], [1.0]])
     a = torch.tensor([[0.0], [0.0], [1.0], [3.0]])
     assert mode_seeking_loss(z, a, eps=0.0).item() == pytest.approx(0.25)
-
-
-def test_energy_distance_against_scipy_in_one_dimension():
-    # scipy returns sqrt of the V-statistic (the i = j pairs kept in the within-set means); ours is the
-    # U-statistic, so convert with the within-set sums: V = U + S_x (1/(n^2-n) - 1/n^2) + S_y (...)
-    from scipy.stats import energy_distance as scipy_energy
-    rng = np.random.default_rng(0)
-    x, y = rng.normal(0.0, 1.0, 40), rng.normal(0.7, 1.5, 25)
-    sum_x, sum_y = np.abs(x[:, None] - x).sum(), np.abs(y[:, None] - y).sum()
-    n, m = len(x), len(y)
-    u = energy_distance(torch.tensor(x)[:, None], torch.tensor(y)[:, None]).item()
-    v = u + sum_x * (1 / (n * n - n) - 1 / n ** 2) + sum_y * (1 / (m * m - m) - 1 / m ** 2)
-    assert v == pytest.approx(scipy_energy(x, y) ** 2, rel=1e-9)
-
-
-def test_energy_distance_sees_shape_and_pulls_fakes_toward_the_real_samples():
-    torch.manual_seed(0)
-    real = torch.rand(2, 400, 2)  # two states, uniform on the unit square
-    same = energy_distance(real, torch.rand(2, 400, 2)).item()
-    squeezed = energy_distance(real, 0.25 + 0.5 * torch.rand(2, 400, 2)).item()  # same mean, a quarter the area
-    assert abs(same) < 0.01 < squeezed
-    fake = torch.full((1, 4, 2), 3.0, requires_grad=True)  # collapsed far away, duplicates included
-    energy_distance(real[:1], fake).backward()
-    assert torch.isfinite(fake.grad).all() and (fake.grad > 0).all()  # descent moves them toward [0, 1]^2
-    with pytest.raises(ValueError, match="at least 2"):
-        energy_distance(real[:, :1], fake[0])
