@@ -42,6 +42,7 @@ class TrainConfig:
     lr_d: float = 3e-4
     lr_f: float = 3e-4
     lr_decay: str = "none"  # none | linear: the lr of G, D and F falls linearly to 0 over stage 2
+    d_action_scale: float = 1.0  # D sees this times the action: spectral norm bounds D's slope in the action by it
     d_steps: int = 1  # discriminator updates per generator update (ndiv, gan, msgan)
     ema: float = 0.999  # > 0: sample from an exponential moving average of G's weights with this decay
     beta1: float = 0.0  # Adam betas of G, D and the cVAE; at 0.5 the ball cGAN's D died (docs/training.md)
@@ -96,7 +97,7 @@ class TrainConfig:
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise NdivError(f"unknown device {self.device!r} (use cpu or cuda)")
         positive = ("cpu_threads", "feature_dim", "latent_dim", "hidden", "ae_batch", "states_per_step", "checkpoint_every",
-                    "keep_checkpoints", "log_every", "d_steps", "lr_ae", "lr_g", "lr_d", "lr_f")
+                    "keep_checkpoints", "log_every", "d_steps", "d_action_scale", "lr_ae", "lr_g", "lr_d", "lr_f")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")

@@ -64,6 +64,17 @@ def test_every_discriminator_weight_layer_is_spectrally_normalised():
         assert torch.linalg.matrix_norm(layer.weight.detach(), ord=2).item() == pytest.approx(1.0, abs=0.05)
 
 
+def test_discriminator_action_scale_multiplies_its_slope_in_the_action():
+    torch.manual_seed(0)
+    d1 = Discriminator(feature_dim=6, action_dim=2, hidden=32)
+    d5 = Discriminator(feature_dim=6, action_dim=2, hidden=32, action_scale=5.0)
+    d5.load_state_dict(d1.state_dict())
+    d1.eval(), d5.eval()
+    a, f = torch.randn(64, 2), torch.randn(6)
+    assert torch.allclose(d5(a, f), d1(5.0 * a, f))  # the same net on the scaled action
+    assert not torch.allclose(d5(a, f), d1(a, f))
+
+
 def test_uniform_and_normal_latents():
     gen = torch.Generator().manual_seed(0)
     u = draw_latents("ndiv", (1000, 4), gen, "cpu")

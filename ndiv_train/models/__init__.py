@@ -40,7 +40,7 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     if cfg.method == "vae":
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:
-        models["disc"] = Discriminator(f, sizes.action_dim, cfg.hidden)
+        models["disc"] = Discriminator(f, sizes.action_dim, cfg.hidden, cfg.d_action_scale)
     if cfg.ema > 0:
         models["gen_ema"] = copy.deepcopy(models["gen"]).requires_grad_(False)
     return nn.ModuleDict(models)
