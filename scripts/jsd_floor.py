@@ -9,8 +9,10 @@ evaluation's samples file it prints, against the dense truth of that state (norm
 - the `train` actions smoothed by a Gaussian kernel of each bandwidth (10,000 draws): what a model that
   only blurs its training sample would score, JSD and validity.
 - for 2-D actions, where each row's JSD sits: the share from bins wholly inside the valid set, cut by its
-  boundary, and wholly outside it, with the row's and the truth's mass there; and the row's mass per
-  component of the valid set against the truth's;
+  boundary, and wholly outside it, with the row's and the truth's mass there; the row's mass per
+  component of the valid set against the truth's; and the row's JSD once its valid samples are
+  reweighted to the truth's mass per component (what is left is the shape inside each component:
+  if it is close to the row's JSD, the row's mistake is not how it shares mass among the components);
 The samples file may keep fewer samples per row than the evaluation drew (2,000 of 10,000 in a full
 run), so a row's JSD here sits a little above its table value: fewer samples, more histogram noise.
 """
@@ -51,7 +53,8 @@ def floor(eval_json, bandwidths: list[float]) -> list[dict]:
             rows[row], sizes[row] = (jsd(norm, dense), jsd(norm[valid], dense), float(valid.mean())), len(raw)
             if inside is not None:
                 splits[row] = boundary_split(norm, dense, inside) | {
-                    "components": component_mass(state.region, raw), "truth_components": truth_mass}
+                    "components": component_mass(state.region, raw), "truth_components": truth_mass,
+                    "reweighted": reweighted_jsd(norm, state.region.component(raw), dense, truth_mass)}
         if f"train/{s}/actions" in saved.files:
             train = truth.normalize(saved[f"train/{s}/actions"])
             for h in bandwidths:
@@ -76,6 +79,21 @@ def boundary_split(norm: np.ndarray, dense: np.ndarray, inside: np.ndarray) -> d
     return {k: (float(term[b].sum()), float(p[b].sum()), float(q[b].sum())) for k, b in kinds.items()}
 
 
+def reweighted_jsd(norm: np.ndarray, comp: np.ndarray, dense: np.ndarray, truth_mass: np.ndarray) -> float:
+    """JSD against the truth of the mixture sum_k truth_mass[k] * histogram(the row's samples in component k),
+    over the components the row reaches (their weights renormalised); nan if it reaches none."""
+    reached = [k for k in range(len(truth_mass)) if (comp == k).any()]
+    if not reached:
+        return float("nan")
+    box = -np.ones(2), np.ones(2)
+    q = metrics.jsd_by_bin(dense, dense, *box, JSD_BINS)[0]
+    p = sum(truth_mass[k] * metrics.jsd_by_bin(norm[comp == k], dense, *box, JSD_BINS)[0] for k in reached)
+    p = p / p.sum()
+    m = 0.5 * (p + q)
+    kl = lambda a: float(np.sum(a[a > 0] * np.log2(a[a > 0] / m[a > 0])))
+    return max(0.5 * kl(p) + 0.5 * kl(q), 0.0)
+
+
 def component_mass(region, raw: np.ndarray) -> np.ndarray:
     """The fraction of `raw` (physical units) in each component of the region."""
     comp = region.component(raw)
@@ -91,7 +109,8 @@ def print_floor(states: list[dict]) -> None:
             parts = "  ".join(f"{k} {split[k][0]:.3f} (mass {split[k][1]:.3f} vs {split[k][2]:.3f})"
                               for k in ("inside", "boundary", "outside"))
             mass = " ".join(f"{a:.3f}/{b:.3f}" for a, b in zip(split["components"], split["truth_components"]))
-            print(f"  {row:16s} JSD by bins: {parts};  mass per component (row/truth): {mass}")
+            print(f"  {row:16s} JSD by bins: {parts};  mass per component (row/truth): {mass};  "
+                  f"JSD at the truth's masses {split['reweighted']:.3f}")
         for h, (j, v) in st["kernels"].items():
             print(f"  train, kernel h = {h:<5g} JSD {j:.3f}  validity {v:.3f}")
 

@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from ndiv_data.errors import DatasetError, NdivError
-from ndiv_train import evaluate, references
+from ndiv_train import evaluate, metrics, references
 from tests.script_module import load_script
 
 
@@ -142,3 +142,13 @@ def test_jsd_floor_separates_invalid_mass_from_shape(ball, tmp_path):
         assert abs(splits[row]["components"].sum() - v) < 1e-9  # the valid mass, spread over the components
     assert splits["perfect"]["outside"][1] == 0.0 and splits["uniform"]["outside"][1] > 0.5
     np.testing.assert_allclose(splits["perfect"]["components"], splits["perfect"]["truth_components"], atol=0.03)
+    assert abs(splits["perfect"]["reweighted"] - rows["perfect"][0]) < 0.01  # at the truth's masses already
+    # a sampler with the truth's shape but a wrong split among the components: reweighting undoes it
+    (st,) = truth.states
+    norm = RegionSampler(truth).sample(st, 20_000, np.random.default_rng(5))
+    comp = st.region.component(truth.denormalize(norm))
+    keep = (comp != 0) | (np.arange(len(comp)) % 4 == 0)  # three quarters of component 0 dropped
+    thinned = norm[keep]
+    wrong = metrics.jensen_shannon(thinned, st.actions, -np.ones(2), np.ones(2), 20)
+    fixed = jsd_floor.reweighted_jsd(thinned, comp[keep], st.actions, jsd_floor.component_mass(st.region, truth.denormalize(norm)))
+    assert fixed < 0.5 * wrong and fixed < rows["perfect"][0] + 0.01
