@@ -152,3 +152,16 @@ def test_jsd_floor_separates_invalid_mass_from_shape(ball, tmp_path):
     wrong = metrics.jensen_shannon(thinned, st.actions, -np.ones(2), np.ones(2), 20)
     fixed = jsd_floor.reweighted_jsd(thinned, comp[keep], st.actions, jsd_floor.component_mass(st.region, truth.denormalize(norm)))
     assert fixed < 0.5 * wrong and fixed < rows["perfect"][0] + 0.01
+
+
+def test_density_image_puts_the_truth_first_on_its_own_scale(ball):
+    density_image = load_script("density_image")
+    h = density_image.histogram(np.array([[0.95, 0.95], [0.95, 0.95], [-0.95, -0.95]]), bins=10)
+    assert h[0, -1] == 2 and h[-1, 0] == 1 and h.sum() == 3  # first dim left to right, second upwards
+    out, truth, _ = ball
+    hists = density_image.panels([], out / "dense.h5", 0, n=1000, bins=20, seed=0)
+    assert len(hists) == 1 and hists[0].sum() == 1000
+    picture = density_image.image(hists + [2 * hists[0]], scale=2)
+    assert picture.shape == (2 * 24, 2 * 48, 3) and picture.dtype == np.uint8
+    with pytest.raises(NdivError, match="--state"):
+        density_image.panels([], out / "dense.h5", 5, n=100, bins=20, seed=0)
