@@ -64,7 +64,7 @@ def sliced_wasserstein(x, y, projections: int = 256, seed: int = 0) -> float:
     return float(np.sqrt(_w2_squared_1d(x @ directions, y @ directions).mean()))
 
 
-def _histogram(x: np.ndarray, low: np.ndarray, high: np.ndarray, bins: int) -> np.ndarray:
+def histogram(x: np.ndarray, low: np.ndarray, high: np.ndarray, bins: int) -> np.ndarray:
     """Normalised histogram on a bins^d grid; samples outside the box land in the edge bins."""
     cells = np.floor((x - low) / (high - low) * bins).astype(np.int64)
     cells = np.clip(cells, 0, bins - 1)
@@ -80,7 +80,8 @@ def _kl_terms(a: np.ndarray, m: np.ndarray) -> np.ndarray:
         return np.where(a > 0, a * np.log2(a / m), 0.0)
 
 
-def _jsd_hist(p: np.ndarray, q: np.ndarray) -> float:
+def jsd_of_histograms(p: np.ndarray, q: np.ndarray) -> float:
+    """JSD (log base 2) of two normalised histograms on the same grid."""
     m = 0.5 * (p + q)
     kl = lambda a: float(_kl_terms(a, m)[a > 0].sum())
     return max(0.5 * kl(p) + 0.5 * kl(q), 0.0)
@@ -91,7 +92,7 @@ def jsd_by_bin(x, y, low, high, bins: int = 20) -> tuple[np.ndarray, np.ndarray,
     x, y = _as_2d(x), _as_2d(y)
     if x.shape[1] > 2:
         raise ValueError(f"jsd_by_bin needs at most 2 dimensions, got {x.shape[1]}")
-    p, q = _histogram(x, low, high, bins), _histogram(y, low, high, bins)
+    p, q = histogram(x, low, high, bins), histogram(y, low, high, bins)
     m = 0.5 * (p + q)
     return p, q, 0.5 * (_kl_terms(p, m) + _kl_terms(q, m))
 
@@ -103,7 +104,7 @@ def jensen_shannon(x, y, low, high, bins: int = 20) -> float:
     low = np.broadcast_to(np.asarray(low, np.float64), (d,))
     high = np.broadcast_to(np.asarray(high, np.float64), (d,))
     groups = [list(range(d))] if d <= 2 else [list(p) for p in itertools.combinations(range(d), 2)]
-    values = [_jsd_hist(_histogram(x[:, g], low[g], high[g], bins), _histogram(y[:, g], low[g], high[g], bins))
+    values = [jsd_of_histograms(histogram(x[:, g], low[g], high[g], bins), histogram(y[:, g], low[g], high[g], bins))
               for g in groups]
     return float(np.mean(values))
 

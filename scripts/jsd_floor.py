@@ -48,13 +48,14 @@ def floor(eval_json, bandwidths: list[float]) -> list[dict]:
         truth_mass = component_mass(state.region, truth.denormalize(dense)) if inside is not None else None
         for row in sorted({k.split("/")[0] for k in saved.files if k.endswith(f"/{s}/actions")} - {"truth"}):
             raw = saved[f"{row}/{s}/actions"]  # an npz read: once per row
-            valid = state.region.component(raw) >= 0
+            comp = state.region.component(raw)
+            valid = comp >= 0
             norm = truth.normalize(raw)
             rows[row], sizes[row] = (jsd(norm, dense), jsd(norm[valid], dense), float(valid.mean())), len(raw)
             if inside is not None:
                 splits[row] = boundary_split(norm, dense, inside) | {
                     "components": component_mass(state.region, raw), "truth_components": truth_mass,
-                    "reweighted": reweighted_jsd(norm, state.region.component(raw), dense, truth_mass)}
+                    "reweighted": reweighted_jsd(norm, comp, dense, truth_mass)}
         if f"train/{s}/actions" in saved.files:
             train = truth.normalize(saved[f"train/{s}/actions"])
             for h in bandwidths:
@@ -86,12 +87,8 @@ def reweighted_jsd(norm: np.ndarray, comp: np.ndarray, dense: np.ndarray, truth_
     if not reached:
         return float("nan")
     box = -np.ones(2), np.ones(2)
-    q = metrics.jsd_by_bin(dense, dense, *box, JSD_BINS)[0]
-    p = sum(truth_mass[k] * metrics.jsd_by_bin(norm[comp == k], dense, *box, JSD_BINS)[0] for k in reached)
-    p = p / p.sum()
-    m = 0.5 * (p + q)
-    kl = lambda a: float(np.sum(a[a > 0] * np.log2(a[a > 0] / m[a > 0])))
-    return max(0.5 * kl(p) + 0.5 * kl(q), 0.0)
+    p = sum(truth_mass[k] * metrics.histogram(norm[comp == k], *box, JSD_BINS) for k in reached)
+    return metrics.jsd_of_histograms(p / p.sum(), metrics.histogram(dense, *box, JSD_BINS))
 
 
 def component_mass(region, raw: np.ndarray) -> np.ndarray:
