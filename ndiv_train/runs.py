@@ -59,6 +59,9 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
         frozen = [k for k in changed if k not in RESUMABLE]
         if frozen:
             raise NdivError(f"a resumed run keeps its config: {', '.join(frozen)} cannot change (start a new run instead)")
+        if "steps" in changed and saved.lr_decay != "none":  # the schedule spans the steps: a new length bends it
+            raise NdivError(f"a resumed run with lr_decay={saved.lr_decay} keeps its steps ({saved.steps}): "
+                            "its learning-rate schedule spans them (start a new run instead)")
         cfg = apply_overrides(saved, values, source).check()
         data_path = Path(data) if data else Path(read_run_json(out)["data"])
         open_training_file(data_path)
