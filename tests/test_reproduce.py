@@ -37,7 +37,8 @@ def test_per_task_settings_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
     write_tiny(tmp_path / "sparse.h5", num_states=2, per_state=6, image_size=16)
     log = rep.Log(tmp_path, {})
     cfg = dict(rep.QUICK, steps=None, ae_steps=2,
-               tuned={"tiny": {"*": ["--steps", "3"], "ndiv": ["--set", "samples_per_state=6"]}})
+               tuned={"tiny": {"*": ["--steps", "3"], "ndiv": ["--set", "samples_per_state=6", "--set", "hidden=24"],
+                               "ndiv+codes": ["--set", "hidden=16"]}})
     for method in ("gan", "ndiv+codes"):
         rep.fit(log, tmp_path, "tiny", tmp_path / method, method, 0, cfg, 1)
     rep.fit(log, tmp_path, "other", tmp_path / "untuned", "ndiv", 0, dict(cfg, steps=2), 1)
@@ -46,6 +47,7 @@ def test_per_task_settings_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
     assert config["gan"]["steps"] == 3 and config["gan"]["samples_per_state"] == 32  # "*" only
     codes = config["ndiv+codes"]
     assert (codes["steps"], codes["samples_per_state"], codes["latent_codes"]) == (3, 6, 8)  # the variant's too
+    assert (codes["hidden"], config["explicit"]["hidden"]) == (16, 24)  # the row's own setting beats its method's
     assert (config["untuned"]["steps"], config["untuned"]["samples_per_state"]) == (2, 32)
     assert (config["explicit"]["steps"], config["explicit"]["samples_per_state"]) == (2, 6)  # --steps beats tuned
     assert rep.FULL["tuned"] == rep.TUNED and rep.QUICK["tuned"] == {}
