@@ -33,7 +33,7 @@ demo: install
 	$(BIN)/python scripts/reproduce.py --quick
 	@echo "main job done: data in data/$(TASK)/, runs and report in runs/reproduce-quick/ (report/table1.md)"
 
-## Table 1 and Figures 2-3: every task x {vae, gan, ndiv, ndiv+codes} x 3 seeds, ~66 min here (see docs/results.md)
+## Table 1 and Figures 2-3: every task x {vae, gan, ndiv, ndiv+codes} x 3 seeds, under 3 h here (docs/results.md says what it took)
 reproduce: install
 	$(BIN)/python scripts/reproduce.py
 
