@@ -100,7 +100,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.data
         if folder is None:
-            from ndiv_data.build import GenerateRequest, generate
+            from ndiv_data.generate import GenerateRequest, generate
 
             folder = Path(tmp)
             generate(GenerateRequest("ball", folder, n=600, dense_n=10_000, image_size=64))

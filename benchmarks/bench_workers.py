@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ndiv_data.build import GenerateRequest, build_kind
+from ndiv_data.generate import GenerateRequest, build_kind
 
 
 def cpu_seconds() -> float:

@@ -12,8 +12,8 @@ from ndiv_cli.common import console, new_app, progress_bar, run
 app = new_app("Simulate manipulation tasks and write, inspect, validate and preview ndiv datasets.")
 
 
-@app.command()
-def generate(
+@app.command("generate")
+def generate_command(
     task: str = typer.Argument(..., help="Task name (see `ndiv-data tasks`)."),
     n: int = typer.Option(600, help="Samples in sparse.h5 (spread over the training states)."),
     dense_n: int = typer.Option(10_000, help="Ground-truth samples per held-out state in dense.h5."),
@@ -33,8 +33,8 @@ def generate(
                                                    "(default) or drawn `per_state` (specs/tasks.md)."),
 ) -> None:
     """Write OUT/sparse.h5 and OUT/dense.h5 (with JSON sidecars) for TASK."""
-    from ndiv_data.build import GenerateRequest, generate as build, seen_states_note
-    from ndiv_data.io.merge import parse_shard
+    from ndiv_data.generate import GenerateRequest, generate, seen_states_note
+    from ndiv_data.io.shards import parse_shard
     from ndiv_data.sim.warp_setup import warp_device
     from ndiv_data.tasks import task_overrides
 
@@ -53,7 +53,7 @@ def generate(
             tid = bar.add_task(f"{task} {kind}", total=total)
             return lambda rows: bar.advance(tid, rows)
 
-        paths = build(req, factory)
+        paths = generate(req, factory)
     for path in paths:
         console.print(f"wrote {path}")
 
@@ -64,7 +64,7 @@ def merge(
     out: Path = typer.Option(..., help="Output folder for sparse.h5 and dense.h5."),
 ) -> None:
     """Join the shards of one generate request into the files a single run would write (byte-identical)."""
-    from ndiv_data.io.merge import merge_shards
+    from ndiv_data.merge import merge_shards
 
     for path in merge_shards(shards, out):
         console.print(f"wrote {path}")

@@ -1,158 +1,95 @@
-"""Rejection sampling of valid actions through the simulator, in deterministic work units.
+"""Generate a task's dataset files from a GenerateRequest: states, sampled rows, splits, hidden constraint.
 
-Every state's samples are cut into blocks of BLOCK accepted actions; block b of state id s draws its
-candidates from its own random stream (seed, kind, s, b), keeps those inside the hidden region,
-simulates them, keeps those whose outcome is allowed, and stops at its quota. A unit's result
-depends on nothing but its key, so any split of the units over worker processes (or shards on
-other machines) gives the same rows in the same order.
+`generate` plans each file's work units, has them sampled (ndiv_data/rejection.py) and assembles and
+writes sparse.h5 and dense.h5; with a shard (K, N) it writes only shard K's rows, as a shard file
+(ndiv_data/io/shards.py) for ndiv_data/merge.py to join. With `seen_states` K > 0 (multi-state tasks)
+a third file, dense_seen.h5, holds dense rows of the first K training states (the sparse file's ids
+0..K-1), sampled exactly as dense.h5's rows are.
 """
 from __future__ import annotations
 
-import math
+import os
 import platform
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
-from multiprocessing import get_context
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from ndiv_data.tasks.base import STREAM_DENSE, STREAM_SPARSE, STREAM_SPLIT, rng_for
+from ndiv_data.constraints import stack_params
+from ndiv_data.errors import NdivError
+from ndiv_data.io import schema
+from ndiv_data.io.shards import shard_path, write_shard
+from ndiv_data.io.writer import write_dataset
+from ndiv_data.rejection import Job, empty_rows, make_splits, plan_units, run_parallel, split_counts
+from ndiv_data.tasks import get_task
 
-BLOCK = 256  # accepted samples per work unit
-VAL_FRACTION = 0.1
-MAX_ROUNDS = 200  # a unit that cannot fill its quota in this many rounds has an (almost) empty region
+MAX_IMAGE_SIZE = 128
+MIN_IMAGE_SIZE = 16
+# the options that fix a file's content; workers, the shard and the output folder do not
+CONTENT_FIELDS = ("task", "n", "dense_n", "dense", "states", "test_states", "seed", "image_size", "device",
+                  "task_overrides")
 
 
 @dataclass(frozen=True)
-class Unit:
-    state_row: int  # row in this file's states table
-    state_id: int  # the task's state id (seeds the state and its region)
-    block: int
-    count: int
+class GenerateRequest:
+    task: str
+    out: Path
+    n: int = 600
+    dense_n: int = 10_000
+    dense: bool = True
+    states: int | None = None  # training states (sparse); None = the task's default
+    test_states: int | None = None  # held-out states (dense); None = the task's default
+    seed: int = 0
+    image_size: int = 64
+    device: str = "cpu"
+    workers: int = 1
+    task_overrides: dict = field(default_factory=dict)
+    shard: tuple[int, int] | None = None  # (K, N): write only shard K of N (0 <= K < N), for `merge`
+    seen_states: int = 0  # K > 0: also dense_seen.h5, the dense file of training states 0..K-1
 
+    def check(self) -> None:
+        if self.n <= 0:
+            raise NdivError(f"--n must be a positive number of samples, got {self.n}")
+        if self.dense and self.dense_n <= 0:
+            raise NdivError(f"--dense-n must be positive, got {self.dense_n}")
+        if not MIN_IMAGE_SIZE <= self.image_size <= MAX_IMAGE_SIZE:
+            raise NdivError(f"--image-size must lie in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}], got {self.image_size}")
+        for name, value in (("--states", self.states), ("--test-states", self.test_states)):
+            if value is not None and value <= 0:
+                raise NdivError(f"{name} must be positive, got {value}")
+        if self.workers <= 0:
+            raise NdivError(f"--workers must be positive, got {self.workers}")
+        if self.seed < 0:
+            raise NdivError(f"--seed must be non-negative, got {self.seed}")
+        if self.shard is not None and not (self.shard[1] >= 1 and 0 <= self.shard[0] < self.shard[1]):
+            raise NdivError(f"--shard K/N needs 0 <= K < N, got {self.shard[0]}/{self.shard[1]}")
+        self.check_seen_states()
+        check_writable_folder(Path(self.out))
 
-@dataclass(frozen=True)
-class Job:
-    """Everything a worker process needs to run units (picklable)."""
+    def check_seen_states(self) -> None:
+        if self.seen_states < 0:
+            raise NdivError(f"--seen-states must be 0 (off) or positive, got {self.seen_states}")
+        if self.seen_states == 0 or seen_states_note(self) is not None:
+            return
+        n_train = self.states or get_task(self.task, **self.task_overrides).default_states
+        if self.seen_states > n_train:
+            raise NdivError(f"--seen-states {self.seen_states} exceeds the {n_train} training states of {self.task}")
+        if self.shard is not None:
+            raise NdivError("--seen-states does not combine with --shard: write dense_seen.h5 in an unsharded run")
 
-    task_name: str
-    task_overrides: dict
-    kind: str
-    seed: int
-    image_size: int
-    device: str
+    def content_key(self) -> dict:
+        """The options that fix the content (CONTENT_FIELDS), as a shard file records its request."""
+        return {name: getattr(self, name) for name in CONTENT_FIELDS}
 
-
-def plan_units(per_state: list[int], state_ids: list[int]) -> list[Unit]:
-    units = []
-    for row, (count, sid) in enumerate(zip(per_state, state_ids)):
-        for block in range(math.ceil(count / BLOCK)):
-            units.append(Unit(row, sid, block, min(BLOCK, count - block * BLOCK)))
-    return units
-
-
-def split_counts(total: int, parts: int) -> list[int]:
-    """`total` samples over `parts` states, as evenly as possible, the first ones taking the remainder."""
-    return [total // parts + (k < total % parts) for k in range(parts)]
-
-
-def run_units(job: Job, units: list[Unit]) -> dict:
-    """Accepted actions, next states, component labels and next images of `units`, in unit order."""
-    from ndiv_data.tasks import get_task
-
-    task = get_task(job.task_name, **job.task_overrides)
-    stream = STREAM_SPARSE if job.kind == "sparse" else STREAM_DENSE
-    states = {u.state_id: task.state_for(job.seed, u.state_id) for u in units}
-    regions = {sid: task.region_for(job.seed, sid, s) for sid, s in states.items()}
-    rngs = [rng_for(job.seed, stream, u.state_id, u.block) for u in units]
-    kept = [[] for _ in units]  # per unit: list of (actions, next_states, components) chunks
-    have = [0] * len(units)
-    for _ in range(MAX_ROUNDS):
-        todo = [k for k, u in enumerate(units) if have[k] < u.count]
-        if not todo:
-            break
-        batch_a, batch_s, owner, comp = [], [], [], []
-        for k in todo:
-            u = units[k]
-            cand = task.sample_box(rngs[k], max(64, 4 * (u.count - have[k])))
-            c = regions[u.state_id].component(cand)
-            cand, c = cand[c >= 0], c[c >= 0]
-            batch_a.append(cand)
-            batch_s.append(np.repeat(states[u.state_id][None], len(cand), axis=0))
-            owner.append(np.full(len(cand), k))
-            comp.append(c)
-        actions = np.concatenate(batch_a).astype(np.float32)
-        starts = np.concatenate(batch_s)
-        owner, comp = np.concatenate(owner), np.concatenate(comp)
-        nxt = task.simulate(starts, actions, job.device)
-        ok = task.outcome_valid(starts, actions, nxt)
-        for k in todo:
-            sel = np.flatnonzero((owner == k) & ok)[: units[k].count - have[k]]
-            kept[k].append((actions[sel], nxt[sel], comp[sel]))
-            have[k] += len(sel)
-    short = [u for k, u in enumerate(units) if have[k] < u.count]
-    if short:
-        from ndiv_data.errors import NdivError
-
-        raise NdivError(f"task {task.name}: state {short[0].state_id} found too few valid actions (its region is nearly empty)")
-    rows = [c for chunks in kept for c in chunks]
-    action = np.concatenate([r[0] for r in rows]).astype(np.float32)
-    next_state = np.concatenate([r[1] for r in rows]).astype(np.float32)
-    return {
-        "action": action,
-        "next_state": next_state,
-        "component": np.concatenate([r[2] for r in rows]).astype(np.int16),
-        "state_index": np.concatenate([np.full(u.count, u.state_row, np.int32) for u in units]),
-        "next_image": task.render(next_state, job.image_size),
-    }
-
-
-def empty_rows(task, image_size: int) -> dict:
-    """run_units' result for no units (a shard with nothing to do)."""
-    return {
-        "action": np.zeros((0, task.action_dim), np.float32),
-        "next_state": np.zeros((0, task.state_dim), np.float32),
-        "component": np.zeros(0, np.int16),
-        "state_index": np.zeros(0, np.int32),
-        "next_image": np.zeros((0, image_size, image_size, 3), np.uint8),
-    }
-
-
-def _concat(parts: list[dict]) -> dict:
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-
-
-def run_parallel(job: Job, units: list[Unit], workers: int = 1, progress=None) -> dict:
-    """run_units over contiguous chunks of `units`, in `workers` processes; `progress(rows)` per chunk."""
-    if not units:
-        raise ValueError("no work units")
-    n_chunks = min(len(units), max(1, workers) * 4)
-    bounds = np.linspace(0, len(units), n_chunks + 1).round().astype(int)
-    chunks = [units[a:b] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    parts = [None] * len(chunks)
-    if workers <= 1:
-        for k, chunk in enumerate(chunks):
-            parts[k] = run_units(job, chunk)
-            if progress:
-                progress(sum(u.count for u in chunk))
-        return _concat(parts)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(run_units, job, chunk): k for k, chunk in enumerate(chunks)}
-        for future in as_completed(futures):
-            k = futures[future]
-            parts[k] = future.result()
-            if progress:
-                progress(sum(u.count for u in chunks[k]))
-    return _concat(parts)
-
-
-def make_splits(num_samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    perm = rng_for(seed, STREAM_SPLIT).permutation(num_samples)
-    n_val = int(round(VAL_FRACTION * num_samples)) if num_samples > 1 else 0
-    return np.sort(perm[n_val:]).astype(np.int64), np.sort(perm[:n_val]).astype(np.int64)
+    @property
+    def kinds(self) -> list[str]:
+        """The files this request writes, by name: sparse, dense (unless --no-dense), dense_seen (K > 0)."""
+        kinds = ["sparse", "dense"] if self.dense else ["sparse"]
+        return kinds + ([schema.SEEN_FILE] if self.seen_states > 0 and seen_states_note(self) is None else [])
 
 
 def versions() -> dict:
+    """The software that generates the rows (the `generator` attribute of every file)."""
     import cv2
     import h5py
     import warp
@@ -161,3 +98,179 @@ def versions() -> dict:
 
     return {"ndiv": __version__, "warp": warp.__version__, "numpy": np.__version__, "h5py": h5py.__version__,
             "opencv": cv2.__version__, "python": platform.python_version()}
+
+
+def seen_states_note(req: GenerateRequest) -> str | None:
+    """Why --seen-states is ignored for this request (a fixed-state task), or None."""
+    if req.seen_states > 0 and get_task(req.task, **req.task_overrides).fixed_state:
+        return (f"note: --seen-states ignored: {req.task} has one fixed state, which dense.h5 already holds "
+                "(it is the training state)")
+    return None
+
+
+def check_writable_folder(folder: Path) -> None:
+    """Create `folder` if needed and make sure files can be written there, before any work starts."""
+    if folder.exists() and not folder.is_dir():
+        raise NdivError(f"output path exists and is not a folder: {folder}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NdivError(f"cannot create folder {folder}: {exc.strerror}") from None
+    if not os.access(folder, os.W_OK):
+        raise NdivError(f"folder is not writable: {folder}")
+
+
+def state_ids(task, kind: str, n_train: int, n_test: int, n_seen: int = 0) -> list[int]:
+    """Sparse files hold states 0..M-1, dense files the held-out M..M+T-1 (a fixed-state task: 0 in both);
+    dense_seen files the first K training states 0..K-1."""
+    if task.fixed_state:
+        return [0]
+    if kind == schema.SEEN_FILE:
+        return list(range(n_seen))
+    return list(range(n_train)) if kind == "sparse" else list(range(n_train, n_train + n_test))
+
+
+def file_kind(kind: str) -> str:
+    """The `kind` attribute of a file: dense_seen.h5 is a dense file."""
+    return "sparse" if kind == "sparse" else "dense"
+
+
+def state_set(task, kind: str) -> str | None:
+    """The `state_set` attribute of a file (dense files only; specs/dataset.md)."""
+    if kind == "sparse":
+        return None
+    return "fixed" if task.fixed_state else ("seen" if kind == schema.SEEN_FILE else "held_out")
+
+
+def root_attrs(task, kind: str, seed: int, num_states: int, num_samples: int, image_size: int) -> dict:
+    attrs = {
+        "schema": schema.SCHEMA_NAME,
+        "schema_version": schema.SCHEMA_VERSION,
+        "task": task.name,
+        "kind": file_kind(kind),
+        "seed": int(seed),
+        "num_states": int(num_states),
+        "num_samples": int(num_samples),
+        "action_names": list(task.action_names),
+        "action_units": list(task.action_units),
+        "action_low": np.asarray(task.action_low, np.float64),
+        "action_high": np.asarray(task.action_high, np.float64),
+        "state_layout": task.state_layout(),
+        "image_size": int(image_size),
+        "sim_params": task.sim_params(),
+        "generator": versions(),
+    }
+    chosen = state_set(task, kind)
+    if chosen is not None:
+        attrs["state_set"] = chosen
+    return attrs
+
+
+@dataclass(frozen=True)
+class KindPlan:
+    """What one file holds: its task, state ids and the work units that sample its rows."""
+
+    task: object
+    kind: str  # sparse, dense or dense_seen
+    ids: list[int]
+    total: int
+    units: list
+
+
+def plan_kind(req: GenerateRequest, kind: str) -> KindPlan:
+    task = get_task(req.task, **req.task_overrides)
+    n_train = 1 if task.fixed_state else (req.states or task.default_states)
+    n_test = 1 if task.fixed_state else (req.test_states or task.default_test_states)
+    ids = state_ids(task, kind, n_train, n_test, req.seen_states)
+    total = req.n if kind == "sparse" else req.dense_n * len(ids)
+    per_state = split_counts(req.n, len(ids)) if kind == "sparse" else [req.dense_n] * len(ids)
+    if min(per_state) <= 0:
+        raise NdivError(f"--n {req.n} is fewer than the {len(ids)} training states; give each state at least one sample")
+    return KindPlan(task, kind, ids, total, plan_units(per_state, ids))
+
+
+def job_for(req: GenerateRequest, kind: str) -> Job:
+    """The sampling job of one file; dense_seen's rows come from the dense stream, as dense.h5's."""
+    return Job(req.task, dict(req.task_overrides), file_kind(kind), req.seed, req.image_size, req.device)
+
+
+def build_kind(req: GenerateRequest, kind: str, progress_factory=None) -> tuple[dict, dict, dict]:
+    """(attrs, arrays, group_attrs) of one file; `progress_factory(kind, rows)` makes a per-chunk callback."""
+    plan = plan_kind(req, kind)
+    progress = progress_factory(kind, plan.total) if progress_factory else None
+    rows = run_parallel(job_for(req, kind), plan.units, req.workers, progress)
+    return assemble_kind(req, plan, rows)
+
+
+def assemble_kind(req: GenerateRequest, plan: KindPlan, rows: dict, generator: dict | None = None
+                  ) -> tuple[dict, dict, dict]:
+    """The file's (attrs, arrays, group_attrs) from its sampled rows (all units, in order).
+
+    `generator`: the software versions that sampled the rows, when they were sampled elsewhere (shards).
+    """
+    task, kind, ids = plan.task, plan.kind, plan.ids
+    states = np.stack([task.state_for(req.seed, sid) for sid in ids]).astype(np.float32)
+    arrays = {
+        "action": rows["action"],
+        "state_index": rows["state_index"],
+        "next_state": rows["next_state"],
+        "next_image": rows["next_image"],
+        "states/id": np.asarray(ids, np.int64),
+        "states/state": states,
+        "states/image": task.render(states, req.image_size),
+    }
+    group_attrs = {}
+    if file_kind(kind) == "sparse":
+        arrays["splits/train"], arrays["splits/val"] = make_splits(plan.total, req.seed)
+    else:
+        regions = [task.region_for(req.seed, sid, s) for sid, s in zip(ids, states)]
+        arrays["constraint/component"] = rows["component"]
+        for name, value in stack_params(regions).items():
+            arrays[f"constraint/params/{name}"] = value
+        group_attrs["constraint"] = {
+            "family": regions[0].family,
+            "num_components": np.asarray([r.num_components for r in regions], np.int32),
+            "description": f"{task.name}: see specs/tasks.md",
+        }
+    attrs = root_attrs(task, kind, req.seed, len(ids), plan.total, req.image_size)
+    if generator is not None:
+        attrs["generator"] = generator
+    return attrs, arrays, group_attrs
+
+
+def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
+    """Write req.out/sparse.h5 (and dense.h5, dense_seen.h5) with their sidecars; return the paths written.
+
+    With req.shard = (K, N), write shard files instead (KIND.shard-K-of-N.h5, see io/shards.py):
+    the rows of shard K's contiguous range of work units, for `merge_shards` (merge.py) to join.
+    """
+    req.check()
+    written = []
+    for kind in req.kinds:
+        if req.shard is not None:
+            written.append(generate_shard(req, kind, progress_factory))
+            continue
+        path = Path(req.out) / f"{kind}.h5"
+        attrs, arrays, group_attrs = build_kind(req, kind, progress_factory)
+        written.append(write_dataset(path, attrs, arrays, group_attrs))
+    return written
+
+
+def generate_shard(req: GenerateRequest, kind: str, progress_factory=None) -> Path:
+    index, count = req.shard
+    plan = plan_kind(req, kind)
+    start, stop = shard_bounds(len(plan.units), index, count)
+    units = plan.units[start:stop]
+    progress = progress_factory(kind, sum(u.count for u in units)) if progress_factory else None
+    if units:
+        rows = run_parallel(job_for(req, kind), units, req.workers, progress)
+    else:
+        rows = empty_rows(plan.task, req.image_size)
+    return write_shard(shard_path(req.out, kind, index, count), kind, req.content_key(), versions(), req.shard,
+                       (start, stop, len(plan.units)), rows)
+
+
+def shard_bounds(num_units: int, index: int, count: int) -> tuple[int, int]:
+    """Shard `index` of `count`: a contiguous range of the work units (some are empty if count > num_units)."""
+    return index * num_units // count, (index + 1) * num_units // count
+

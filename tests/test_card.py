@@ -10,7 +10,7 @@ import pytest
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.io.card import CARD_NAME, HDF5_MIME, build_card, verify_card, write_card
-from ndiv_data.io.writer import file_sha256
+from ndiv_data.io.checksums import file_sha256
 
 
 @pytest.fixture()

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 import ndiv_data
-from ndiv_data.build import GenerateRequest, build_kind, generate
-from ndiv_data.io.writer import file_sha256
+from ndiv_data.generate import GenerateRequest, build_kind, generate
+from ndiv_data.io.checksums import file_sha256
 
 
 def test_sparse_has_no_constraint_and_dense_labels_every_row(ball_dir):

@@ -15,6 +15,7 @@ import pytest
 import ndiv_data
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import writer
+from ndiv_data.io.checksums import file_sha256
 from ndiv_data.io.validate import validate
 
 
@@ -42,7 +43,7 @@ def test_round_trip_and_typed_info(ball_dir):
 
 def test_sidecar_describes_the_file(ball_dir):
     side = json.loads((ball_dir / "dense.json").read_text())
-    assert side["sha256"] == writer.file_sha256(ball_dir / "dense.h5")
+    assert side["sha256"] == file_sha256(ball_dir / "dense.h5")
     assert side["features"]["next_image"] == {"shape": [1000, 32, 32, 3], "dtype": "uint8", "units": "RGB pixels 0-255"}
     assert side["kind"] == "dense" and side["num_samples"] == 1000
 
@@ -150,7 +151,7 @@ def test_interrupted_write_leaves_old_file_and_no_temporary(ball_dir, tmp_path, 
     attrs, arrays = small_arrays(ball_dir)
     target = tmp_path / "sparse.h5"
     writer.write_dataset(target, attrs, arrays)
-    before = writer.file_sha256(target)
+    before = file_sha256(target)
 
     def interrupted(path, *args):
         with h5py.File(path, "w") as f:
@@ -160,7 +161,7 @@ def test_interrupted_write_leaves_old_file_and_no_temporary(ball_dir, tmp_path, 
     monkeypatch.setattr(writer, "_write_h5", interrupted)
     with pytest.raises(KeyboardInterrupt):
         writer.write_dataset(target, attrs, arrays)
-    assert writer.file_sha256(target) == before
+    assert file_sha256(target) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sparse.h5", "sparse.json"]
 
 

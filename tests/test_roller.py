@@ -122,7 +122,7 @@ def test_hidden_set_has_four_components_and_outcome_limits():
 
 
 def test_generated_rows_are_valid(tmp_path):
-    from ndiv_data.build import GenerateRequest, build_kind
+    from ndiv_data.generate import GenerateRequest, build_kind
 
     req = GenerateRequest("roller", tmp_path, n=40, dense_n=400, states=2, test_states=1, seed=5, image_size=32)
     _, arrays, _ = build_kind(req, "dense")

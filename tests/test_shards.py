@@ -6,10 +6,11 @@ import shutil
 import numpy as np
 import pytest
 
-from ndiv_data.build import GenerateRequest, build_kind, generate, shard_bounds
 from ndiv_data.errors import NdivError
-from ndiv_data.io.merge import merge_shards, parse_shard, read_shard
-from ndiv_data.io.writer import file_sha256
+from ndiv_data.generate import GenerateRequest, build_kind, generate, shard_bounds
+from ndiv_data.io.checksums import file_sha256
+from ndiv_data.io.shards import parse_shard, read_shard
+from ndiv_data.merge import merge_shards
 
 SMALL = dict(n=300, dense_n=600, states=3, test_states=2, seed=11, image_size=32)
 

@@ -16,8 +16,9 @@ from pathlib import Path
 from ndiv_data import __version__
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
+from ndiv_data.io.atomic import write_text_atomic
+from ndiv_data.io.checksums import file_sha256, sidecar_path
 from ndiv_data.io.validate import validate
-from ndiv_data.io.writer import file_sha256, sidecar_path
 
 CARD_NAME = "croissant.json"
 CROISSANT = "http://mlcommons.org/croissant/1.1"
@@ -159,11 +160,7 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
 def write_card(path, **kwargs) -> Path:
     """Write the card beside the files, atomically; return its path."""
     card = build_card(path, **kwargs)
-    out = card_path(path)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(card, indent=2) + "\n")
-    os.replace(tmp, out)
-    return out
+    return write_text_atomic(card_path(path), json.dumps(card, indent=2) + "\n")
 
 
 def verify_card(path) -> bool:

@@ -13,8 +13,8 @@ import numpy as np
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
+from ndiv_data.io.checksums import array_sha256, file_sha256, sidecar_path
 from ndiv_data.io.reader import DatasetInfo, corrupt, open_h5, read_info
-from ndiv_data.io.writer import array_sha256, file_sha256, sidecar_path
 
 
 def _check_array(f: h5py.File, path: Path, name: str, dtype: str, rank: int) -> h5py.Dataset:

@@ -1,11 +1,10 @@
-"""Atomic dataset writer: a temporary file in the target folder, verified, then os.replace'd.
+"""Atomic dataset writer: a temporary file in the target folder, verified, then os.replace'd (io/atomic.py).
 
 A killed or interrupted run leaves nothing at the final path (at worst a hidden `.NAME.tmp-PID`
 file, removed on the next run), so a reader never sees a half-written dataset.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -15,22 +14,9 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
-
-
-def array_sha256(array: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def sidecar_path(path: Path) -> Path:
-    return Path(path).with_suffix(".json")
+from ndiv_data.io.atomic import atomic_write, write_text_atomic
+from ndiv_data.io.checksums import array_sha256, file_sha256, sidecar_path
+from ndiv_data.io.validate import validate
 
 
 def _attr_value(name: str, value):
@@ -39,14 +25,6 @@ def _attr_value(name: str, value):
     if isinstance(value, (list, tuple)) and value and isinstance(value[0], str):
         return json.dumps(list(value))
     return value
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _write_h5(path: Path, attrs: dict, arrays: dict, group_attrs: dict) -> None:
@@ -94,10 +72,7 @@ def write_sidecar(path: Path, attrs: dict, arrays: dict) -> Path:
         "num_samples": int(attrs["num_samples"]),
         "features": features(arrays, attrs),
     }
-    tmp = side.with_name(f".{side.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(body, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, side)
-    return side
+    return write_text_atomic(side, json.dumps(body, indent=2, sort_keys=True) + "\n")
 
 
 def write_dataset(path, attrs: dict, arrays: dict, group_attrs: dict | None = None) -> Path:
@@ -106,8 +81,6 @@ def write_dataset(path, attrs: dict, arrays: dict, group_attrs: dict | None = No
     The file is verified by the validator before it replaces anything at `path`; the sidecar JSON
     (`path` with a .json suffix) follows.
     """
-    from ndiv_data.io.validate import validate  # local: validate imports the reader, not the writer
-
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -115,16 +88,10 @@ def write_dataset(path, attrs: dict, arrays: dict, group_attrs: dict | None = No
         raise NdivError(f"cannot create folder {path.parent}: {exc.strerror}") from None
     if not os.access(path.parent, os.W_OK):
         raise NdivError(f"folder is not writable: {path.parent}")
-    for stale in path.parent.glob(f".{path.name}.tmp-*"):
+    for stale in path.parent.glob(f".{path.name}.tmp-*"):  # left by a killed run
         stale.unlink(missing_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+    with atomic_write(path) as tmp:
         _write_h5(tmp, attrs, arrays, group_attrs or {})
-        validate(tmp, check_sidecar=False)
-        _fsync(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        validate(tmp, check_sidecar=False)  # inside the block: a file that fails never replaces `path`
     write_sidecar(path, attrs, arrays)
     return path

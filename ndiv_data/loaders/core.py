@@ -19,9 +19,9 @@ import numpy as np
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
 from ndiv_data.io.card import verify_card
+from ndiv_data.io.checksums import array_sha256, sidecar_path
 from ndiv_data.io.reader import NdivDataset
 from ndiv_data.io.validate import validate, verify_sidecar
-from ndiv_data.io.writer import array_sha256, sidecar_path
 from ndiv_data.loaders.chunks import direct_reader
 
 # What one sample holds. `state`/`state_image` are the state the action was applied to (the row's

@@ -12,7 +12,7 @@ import numpy as np
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
-from ndiv_data.io.writer import file_sha256
+from ndiv_data.io.checksums import file_sha256
 from ndiv_data.loaders.core import RowReader, make_options
 
 

@@ -1,21 +1,17 @@
-"""Shards: files holding the rows of a contiguous range of work units, and joining them into datasets.
-
-`ndiv-data generate TASK --shard K/N` samples only shard K's units (the unit list is fixed by the
-request, and every unit draws from its own random stream, so the shards of a request partition the
-rows of the unsharded run) and writes KIND.shard-K-of-N.h5. `merge_shards` checks that the shards of
-each kind come from one request and cover every unit exactly once, concatenates their rows in unit
-order and assembles the file exactly as a single-machine run does (states, splits, constraint) with
-the same writer: the merged sparse.h5 / dense.h5 are byte-identical to an unsharded run's.
+"""Shard files: the rows of a contiguous range of work units of one file, for `ndiv-data merge`.
 
 A shard file is HDF5 with root attributes `ndiv_shard` (format version), `kind`, `request` (JSON:
-every option that fixes the content), `shard_index`, `shard_count`, `unit_start`, `unit_stop`,
-`num_units`, `generator` (JSON), and the row arrays `action`, `state_index`, `next_state`,
-`next_image`, `component`, each with its `sha256` attribute.
+every option that fixes the content), `generator` (JSON: the software versions that sampled the
+rows), `shard_index`, `shard_count`, `unit_start`, `unit_stop`, `num_units`, and the row arrays
+`action`, `state_index`, `next_state`, `next_image`, `component`, each with its `sha256` attribute.
+
+This module is the format alone (write, read, find, check that a set is complete); which units a
+shard samples and how the merged file is assembled belong to the pipeline (ndiv_data/generate.py,
+ndiv_data/merge.py).
 """
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import h5py
@@ -23,13 +19,11 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
-from ndiv_data.io.writer import array_sha256, write_dataset
+from ndiv_data.io.atomic import atomic_write
+from ndiv_data.io.checksums import array_sha256
 
 SHARD_FORMAT = "1"
 ROW_NAMES = ("action", "state_index", "next_state", "next_image", "component")
-# the options that fix a file's content; workers and the output folder do not
-REQUEST_FIELDS = ("task", "n", "dense_n", "dense", "states", "test_states", "seed", "image_size", "device",
-                  "task_overrides")
 
 
 def parse_shard(text: str | None) -> tuple[int, int] | None:
@@ -46,35 +40,30 @@ def shard_path(out, kind: str, index: int, count: int) -> Path:
     return Path(out) / f"{kind}.shard-{index}-of-{count}.h5"
 
 
-def request_key(req) -> dict:
-    return {name: getattr(req, name) for name in REQUEST_FIELDS}
+def write_shard(path, kind: str, request: dict, generator: dict, shard: tuple[int, int],
+                units: tuple[int, int, int], rows: dict) -> Path:
+    """Write one shard file atomically; return its path.
 
-
-def write_shard(path, req, kind: str, units: tuple[int, int, int], rows: dict) -> Path:
-    """Write one shard file atomically (temporary file, then os.replace)."""
-    from ndiv_data.generate import versions
-
+    `request`: the options that fix the content; `generator`: the software versions that sampled
+    `rows`; `shard`: (index, count); `units`: (start, stop, total) of the work units it holds.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    index, count = shard
     start, stop, total = units
-    try:
+    with atomic_write(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["ndiv_shard"] = SHARD_FORMAT
             f.attrs["kind"] = kind
-            f.attrs["request"] = json.dumps(request_key(req), sort_keys=True)
-            f.attrs["generator"] = json.dumps(versions(), sort_keys=True)
-            for name, value in (("shard_index", req.shard[0]), ("shard_count", req.shard[1]),
+            f.attrs["request"] = json.dumps(request, sort_keys=True)
+            f.attrs["generator"] = json.dumps(generator, sort_keys=True)
+            for name, value in (("shard_index", index), ("shard_count", count),
                                 ("unit_start", start), ("unit_stop", stop), ("num_units", total)):
                 f.attrs[name] = int(value)
             for name in ROW_NAMES:
                 array = np.asarray(rows[name])
                 dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
                 dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 
@@ -119,7 +108,9 @@ def find_shards(inputs) -> list[Path]:
     return found
 
 
-def _check_complete(kind: str, shards: list[dict]) -> list[dict]:
+def check_complete(kind: str, shards: list[dict]) -> list[dict]:
+    """The shards (read_shard's dicts) of one kind in unit order, once checked to come from one request
+    and one set of software versions and to cover every work unit exactly once."""
     first = shards[0]
     for s in shards[1:]:
         if s["request"] != first["request"]:
@@ -146,34 +137,3 @@ def _check_complete(kind: str, shards: list[dict]) -> list[dict]:
     if edge != first["num_units"]:
         raise NdivError(f"{kind}: the shards cover {edge} of {first['num_units']} work units")
     return shards
-
-
-def merge_shards(inputs, out) -> list[Path]:
-    """Join complete sets of shards (per kind) into OUT/KIND.h5 with sidecars; return the paths written."""
-    from ndiv_data.build import GenerateRequest, assemble_kind, plan_kind
-
-    by_kind: dict[str, list[dict]] = {}
-    for path in find_shards(inputs):
-        shard = read_shard(path)
-        by_kind.setdefault(shard["kind"], []).append(shard)
-    requests = {json.dumps(s[0]["request"], sort_keys=True) for s in by_kind.values()}
-    if len(requests) > 1:
-        raise NdivError("the shards come from more than one request (task, sizes or seed differ)")
-    request = next(iter(by_kind.values()))[0]["request"]
-    expected = ["sparse", "dense"] if request["dense"] else ["sparse"]
-    absent = [k for k in expected if k not in by_kind]
-    if absent:
-        raise NdivError(f"no {' or '.join(absent)} shards among the inputs "
-                        f"(the request writes {' and '.join(expected)})")
-    req = GenerateRequest(out=Path(out), **request)
-    written = []
-    for kind in expected:
-        shards = _check_complete(kind, by_kind[kind])
-        rows = {name: np.concatenate([s["rows"][name] for s in shards]) for name in ROW_NAMES}
-        plan = plan_kind(req, kind)
-        if len(plan.units) != shards[0]["num_units"]:
-            raise NdivError(f"{kind}: this ndiv plans {len(plan.units)} work units, "
-                            f"the shards {shards[0]['num_units']}: merge with the ndiv that made them")
-        attrs, arrays, group_attrs = assemble_kind(req, plan, rows, generator=shards[0]["generator"])
-        written.append(write_dataset(Path(out) / f"{kind}.h5", attrs, arrays, group_attrs))
-    return written
