@@ -50,7 +50,7 @@ def sim_rows(sizes, substeps: int, repeats: int) -> list[dict]:
 
 def dense_row(dense_n: int, workers: int) -> dict:
     """Build and write dense.h5 for one held-out rope state; count the candidates simulated (workers=1)."""
-    from ndiv_data.build import GenerateRequest, build_kind
+    from ndiv_data.generate import GenerateRequest, build_kind
     from ndiv_data.io.writer import write_dataset
     from ndiv_data.tasks.rope import RopeTask
 

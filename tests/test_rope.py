@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ndiv_data.constraints import count_components
-from ndiv_data.sim import xpbd_rod
+from ndiv_data.sim import rod_model, xpbd_rod
 from ndiv_data.tasks import get_task
 
 TASK = get_task("rope")
@@ -72,7 +72,7 @@ def test_push_moves_the_contact_region_along_the_push(angle):
     actions = np.stack([arc, np.full(3, angle), np.full(3, 0.015)], axis=1)
     states = np.repeat(state, 3, axis=0)
     final, _ = xpbd_rod.simulate_warp(states, actions, P)
-    direction = xpbd_rod.push_direction(states, actions, P)
+    direction = rod_model.push_direction(states, actions, P)
     nearest = np.rint(arc / P.rest_length).astype(int)
     rows = np.arange(3)
     moved = (final.reshape(3, -1, 2) - states.reshape(3, -1, 2))[rows, nearest]
@@ -84,9 +84,9 @@ def test_push_moves_the_contact_region_along_the_push(angle):
 def test_push_moves_total_momentum_and_spreads_it():
     state = TASK.state_for(0, 2)[None]
     action = np.array([[0.2, 0.3, 0.02]])
-    v = xpbd_rod.push_velocities(state, action, P)
+    v = rod_model.push_velocities(state, action, P)
     momentum = P.particle_mass * v.sum(axis=1)[0]
-    np.testing.assert_allclose(momentum, 0.02 * xpbd_rod.push_direction(state, action, P)[0], rtol=1e-5)
+    np.testing.assert_allclose(momentum, 0.02 * rod_model.push_direction(state, action, P)[0], rtol=1e-5)
     assert (np.linalg.norm(v[0], axis=1) > 0.05 * np.linalg.norm(v[0], axis=1).max()).sum() >= 4
 
 
@@ -105,8 +105,8 @@ def test_states_are_deterministic_on_the_table_at_rest_and_untangled():
     np.testing.assert_array_equal(states, np.stack([TASK.state_for(7, i) for i in range(12)]))
     assert not np.array_equal(states[0], TASK.state_for(8, 0))
     assert np.abs(states).max() < P.half_extent - 0.05
-    assert not xpbd_rod.self_contact(states, P).any()
-    assert xpbd_rod.segment_stretch(states, P).max() < 0.01
+    assert not rod_model.self_contact(states, P).any()
+    assert rod_model.segment_stretch(states, P).max() < 0.01
     rest, steps = xpbd_rod.simulate_warp(states, np.zeros((12, 3)), P)
     np.testing.assert_array_equal(rest, states)
 
@@ -172,7 +172,7 @@ def test_parameters_round_trip_through_sim_params():
 
 
 def test_generated_rows_are_valid_and_reproducible(tmp_path):
-    from ndiv_data.build import GenerateRequest, build_kind
+    from ndiv_data.generate import GenerateRequest, build_kind
 
     req = GenerateRequest("rope", tmp_path, n=40, dense_n=300, states=2, test_states=1, seed=2, image_size=32)
     _, arrays, _ = build_kind(req, "dense")
@@ -195,5 +195,5 @@ def test_a_short_rope_works_too():
     final, steps = xpbd_rod.simulate_warp(start.reshape(3, -1), actions, params)
     ref, ref_steps = xpbd_rod.simulate_numpy(start.reshape(3, -1), actions, params)
     np.testing.assert_allclose(final, ref, atol=1e-5)
-    assert (steps < params.max_steps).all() and xpbd_rod.segment_stretch(final, params).max() < 0.01
+    assert (steps < params.max_steps).all() and rod_model.segment_stretch(final, params).max() < 0.01
 

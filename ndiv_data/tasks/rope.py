@@ -15,8 +15,8 @@ import numpy as np
 
 from ndiv_data import render
 from ndiv_data.constraints import BoxesKeepOut, keepout_disc, keepout_rows, outside_discs
-from ndiv_data.sim import xpbd_rod
-from ndiv_data.sim.xpbd_rod import RodParams
+from ndiv_data.sim import rod_model, xpbd_rod
+from ndiv_data.sim.rod_model import RodParams
 from ndiv_data.tasks.base import StateField, Task, check_cells
 
 NUM_CELLS = 4
@@ -64,7 +64,7 @@ class RopeTask(Task):
                 continue
             pts += rng.uniform(-room, room)
             state = pts.astype(np.float32).ravel()
-            if xpbd_rod.self_contact(state[None], p)[0]:
+            if rod_model.self_contact(state[None], p)[0]:
                 continue
             settled = self._settle(state)
             if settled is not None:
@@ -74,7 +74,7 @@ class RopeTask(Task):
     def _settle(self, state: np.ndarray) -> np.ndarray | None:
         """The state after resting on the table (static friction holds all but the sharpest bends)."""
         final, steps = xpbd_rod.simulate_warp(state[None], np.array([[0.0, 0.0, 0.0]]), self.params)
-        ok = steps[0] < self.params.max_steps and not xpbd_rod.self_contact(final, self.params)[0]
+        ok = steps[0] < self.params.max_steps and not rod_model.self_contact(final, self.params)[0]
         return final[0].astype(np.float32) if ok else None
 
     def state_point(self, states: np.ndarray) -> np.ndarray:
@@ -123,8 +123,8 @@ class RopeTask(Task):
         ok &= np.abs(pts).max(axis=(1, 2)) <= p.half_extent - 0.5 * p.width
         discs = keepout_rows(states, self.keepout)
         ok &= outside_discs(pts, discs, clearance=0.5 * p.width)
-        ok &= xpbd_rod.segment_stretch(pts, p) <= MAX_STRETCH
-        ok[ok] = ~xpbd_rod.self_contact(pts[ok], p)
+        ok &= rod_model.segment_stretch(pts, p) <= MAX_STRETCH
+        ok[ok] = ~rod_model.self_contact(pts[ok], p)
         return ok
 
     # --- simulation and images -------------------------------------------------------------------
@@ -158,7 +158,7 @@ class RopeTask(Task):
         if len(actions) == 0:
             return img
         states = np.repeat(np.asarray(state)[None], len(actions), axis=0)
-        contact, _, _ = xpbd_rod.contact_frame(states, actions[:, 0], self.params)
-        direction = xpbd_rod.push_direction(states, actions, self.params)
+        contact, _, _ = rod_model.contact_frame(states, actions[:, 0], self.params)
+        direction = rod_model.push_direction(states, actions, self.params)
         length = 0.25 * self.params.half_extent * actions[:, 2:3] / self.action_high[2]
         return render.arrows(img, contact - direction * length, contact, self.view_half(), colors)
