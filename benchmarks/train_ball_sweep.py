@@ -22,8 +22,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ndiv_data.io.reader import NdivDataset  # noqa: E402
-from ndiv_train.fit import fit  # noqa: E402
-from ndiv_train.runs import plan_run  # noqa: E402
+from ndiv_train.train.fit import fit  # noqa: E402
+from ndiv_train.train.runs import plan_run  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
 
 SWEEP = [  # (label, config overrides)
@@ -60,7 +60,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     args = parser.parse_args()
     if not (args.data / "sparse.h5").exists():
-        from ndiv_data.build import GenerateRequest, generate
+        from ndiv_data.generate import GenerateRequest, generate
         generate(GenerateRequest("ball", args.data, n=600))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -13,8 +13,8 @@ from ndiv_cli.common import console, new_app, run
 app = new_app("Train ndiv models on a sparse.h5 dataset and sample actions from trained runs.")
 
 
-@app.command()
-def fit(
+@app.command("fit")
+def fit_command(
     data: Optional[Path] = typer.Option(None, help="Training file (default: the one data/*/sparse.h5)."),
     method: Optional[str] = typer.Option(None, help="ndiv | gan | vae | msgan (default: ndiv, or the config file's)."),
     out: Optional[Path] = typer.Option(None, help="Run folder (default: runs/TASK-METHOD-sSEED)."),
@@ -29,9 +29,9 @@ def fit(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Train a run; checkpoints, config.json and metrics.csv go to the run folder."""
-    from ndiv_train.config import load_config_file, parse_assignments
-    from ndiv_train.fit import fit as train
-    from ndiv_train.runs import plan_run
+    from ndiv_train.train.config import load_config_file, parse_assignments
+    from ndiv_train.train.fit import fit
+    from ndiv_train.train.runs import plan_run
 
     values = load_config_file(config) if config else {}
     options = {"method": method, "seed": seed, "steps": steps, "ae_steps": ae_steps, "device": device}
@@ -40,7 +40,7 @@ def fit(
     talk = os.environ.get("RANK", "0") == "0"  # under torchrun only rank 0 speaks
     if talk:
         console.print(f"{'resuming' if resume else 'training'} {plan.cfg.method} on {plan.data_path} -> {plan.run_dir}")
-    result = train(plan, nproc=nproc, progress=not quiet)
+    result = fit(plan, nproc=nproc, progress=not quiet)
     if not talk:
         return
     if result.steps == 0:
@@ -49,8 +49,8 @@ def fit(
                   f"(last checkpoint {result.checkpoint})")
 
 
-@app.command()
-def sample(
+@app.command("sample")
+def sample_command(
     run_dir: Path = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`."),
     out: Path = typer.Option(Path("samples.h5"), help="The samples file to write."),
     n: int = typer.Option(10_000, help="Samples per state."),
@@ -61,14 +61,14 @@ def sample(
     device: str = typer.Option("cpu", help="cpu or cuda."),
 ) -> None:
     """Sample actions (physical units) and predicted next states per state into an HDF5 file."""
-    from ndiv_train.samples_file import sample_to_file
+    from ndiv_train.sample.samples_h5 import sample_to_file
 
     path = sample_to_file(run_dir, out, n, data=data, states=states, seed=seed, images=images, device=device)
     console.print(f"wrote {path}")
 
 
-@app.command()
-def evaluate(
+@app.command("evaluate")
+def evaluate_command(
     run_dir: Path = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`."),
     dense: Path = typer.Option(..., help="The ground truth: dense.h5 (held-out states) or dense_seen.h5 (training states)."),
     out: Optional[Path] = typer.Option(None, help="eval.json to write (default: RUN/eval.json)."),
@@ -79,7 +79,7 @@ def evaluate(
     from contextlib import ExitStack
 
     from ndiv_cli.common import progress_bar
-    from ndiv_train.evaluate import evaluate_run, summary_lines
+    from ndiv_train.evaluation.evaluate import evaluate_run, summary_lines
 
     out = out or run_dir / "eval.json"
     with ExitStack() as stack:
@@ -93,14 +93,14 @@ def evaluate(
     console.print(f"wrote {out} ({result['runtime_s']} s)")
 
 
-@app.command()
-def report(
+@app.command("report")
+def report_command(
     evals: List[Path] = typer.Argument(..., help="eval.json files or run folders holding one."),
     out: Path = typer.Option(Path("report"), help="Folder for table1.{md,csv,json} and the figures."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Also draw Fig. 2 and Fig. 3 (PNG)."),
 ) -> None:
     """Table 1 (mean ± std over seeds) and Figures 2-3 from evaluations."""
-    from ndiv_train.report import write_report
+    from ndiv_train.evaluation.report import write_report
 
     for path in write_report(evals, out, figures=figures):
         console.print(f"wrote {path}")

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_train.references import load_truth
+from ndiv_train.evaluation.truth import load_truth
 from ndiv_train.sample import load_run
 
 

@@ -24,10 +24,10 @@ import sys
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_train import metrics
-from ndiv_train.evaluate import read_eval, samples_path
-from ndiv_train.references import load_truth
-from ndiv_train.scoring import JSD_BINS
+from ndiv_train.evaluation import metrics
+from ndiv_train.evaluation.evaluate import read_eval, samples_path
+from ndiv_train.evaluation.truth import load_truth
+from ndiv_train.evaluation.scoring import JSD_BINS
 
 KERNEL_DRAWS = 10_000
 

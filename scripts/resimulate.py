@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_train import scoring
-from ndiv_train.evaluate import read_eval, samples_path
-from ndiv_train.references import load_truth
+from ndiv_train.evaluation import scoring
+from ndiv_train.evaluation.evaluate import read_eval, samples_path
+from ndiv_train.evaluation.truth import load_truth
 
 
 def _task(name: str, sim_params: dict):

@@ -5,10 +5,10 @@ import hashlib
 
 import torch
 
-from ndiv_train import distributed as ddp
-from ndiv_train.checkpoint import list_checkpoints, load_checkpoint
-from ndiv_train.fit import fit, train
-from ndiv_train.runs import plan_run, write_run_files
+from ndiv_train.train import distributed as ddp
+from ndiv_train.train.checkpoint import list_checkpoints, load_checkpoint
+from ndiv_train.train.fit import fit, train_loop
+from ndiv_train.train.runs import plan_run, write_run_files
 from tests.train_data import write_tiny
 
 TINY = {"hidden": 16, "feature_dim": 4, "latent_dim": 2, "ae_batch": 4, "samples_per_state": 4,
@@ -25,7 +25,7 @@ def _digest(nets) -> str:
 def _worker(rank, world, plan, out_file):
     """Train as one rank, then compare every rank's weights (DDP must keep them identical)."""
     with ddp.spawned_rank(rank, world, "cpu") as ctx:
-        result = train(plan, ctx, progress=False)
+        result = train_loop(plan, ctx, progress=False)
         digests = ddp.gather(_digest(result.models), ctx)
         if rank == 0:
             out_file.write_text(" ".join(digests))

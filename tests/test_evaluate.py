@@ -1,4 +1,4 @@
-"""ndiv_train.evaluate on real ball data with hand-made rows of known quality (no trained model needed)."""
+"""ndiv_train.evaluation.evaluate on real ball data with hand-made rows of known quality (no trained model needed)."""
 import json
 
 import numpy as np
@@ -6,17 +6,20 @@ import pytest
 from scipy.spatial import cKDTree
 
 from ndiv_data.errors import DatasetError, NdivError
-from ndiv_train import evaluate, metrics, references
+from ndiv_train.evaluation import evaluate
+from ndiv_train.evaluation import metrics
+from ndiv_train.evaluation import references
+from ndiv_train.evaluation.truth import load_truth
 from tests.script_module import load_script
 
 
 @pytest.fixture(scope="module")
 def ball(tmp_path_factory):
-    from ndiv_data.build import GenerateRequest, generate
+    from ndiv_data.generate import GenerateRequest, generate
 
     out = tmp_path_factory.mktemp("ball_eval")
     generate(GenerateRequest("ball", out, n=600, dense_n=4000, seed=0, image_size=32))
-    truth = references.load_truth(out / "dense.h5")
+    truth = load_truth(out / "dense.h5")
     return out, truth, references.load_train(out / "sparse.h5", truth)
 
 
@@ -88,9 +91,9 @@ def test_eval_json_round_trip_and_errors(ball, tmp_path):
     assert evaluate.samples_path(path).exists()
     assert len(evaluate.summary_lines(back)) == 1 + 4
     with pytest.raises(DatasetError, match="dense file"):
-        references.load_truth(out / "sparse.h5")
+        load_truth(out / "sparse.h5")
     with pytest.raises(DatasetError, match="out of range"):
-        references.load_truth(out / "dense.h5", n=2001)
+        load_truth(out / "dense.h5", n=2001)
     with pytest.raises(DatasetError, match="sparse file"):
         references.load_train(out / "dense.h5", truth)
     (tmp_path / "bad.json").write_text("{}")
@@ -116,8 +119,9 @@ def test_evaluation_modules_never_import_warp():
     import subprocess
     import sys
 
-    code = ("import sys; import ndiv_train.metrics, ndiv_train.references, ndiv_train.scoring, ndiv_train.evaluate, "
-            "ndiv_train.run_sampler, ndiv_train.report, ndiv_train.figures; "
+    code = ("import sys; import ndiv_train.evaluation.metrics, ndiv_train.evaluation.references, "
+            "ndiv_train.evaluation.truth, ndiv_train.evaluation.scoring, ndiv_train.evaluation.evaluate, "
+            "ndiv_train.evaluation.method_rows, ndiv_train.evaluation.report, ndiv_train.evaluation.figures; "
             "sys.exit('warp' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 

@@ -11,12 +11,12 @@ import torch
 from ndiv_cli.common import run as run_cli
 from ndiv_cli.train import app
 from ndiv_data.errors import NdivError
-from ndiv_train import steps
-from ndiv_train.checkpoint import list_checkpoints, load_checkpoint
-from ndiv_train.config import TrainConfig
-from ndiv_train.fit import fit
-from ndiv_train.runlog import read_log
-from ndiv_train.runs import plan_run
+from ndiv_train.train import steps
+from ndiv_train.train.checkpoint import list_checkpoints, load_checkpoint
+from ndiv_train.train.config import TrainConfig
+from ndiv_train.train.fit import fit
+from ndiv_train.train.runlog import read_log
+from ndiv_train.train.runs import plan_run
 from ndiv_train.sample import load_run
 from tests.train_data import cluster_centres, write_tiny
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from ndiv_train.losses import (d_hinge_loss, g_hinge_loss, kl_standard_normal, l2_loss, mode_seeking_loss,
+from ndiv_train.train.losses import (d_hinge_loss, g_hinge_loss, kl_standard_normal, l2_loss, mode_seeking_loss,
                                ndiv_loss, pairwise_distance, row_normalized, vae_loss)
 
 

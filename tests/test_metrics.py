@@ -4,7 +4,7 @@ import pytest
 from scipy import linalg
 from scipy.spatial import distance
 
-from ndiv_train import metrics
+from ndiv_train.evaluation import metrics
 
 
 def test_fd_matches_scipy_sqrtm_formula_on_the_sample_moments():

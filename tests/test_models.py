@@ -6,7 +6,7 @@ import torch
 from torch import nn
 from torch.nn.utils import parametrize
 
-from ndiv_train.config import TrainConfig
+from ndiv_train.train.config import TrainConfig
 from ndiv_train.models import Sizes, ae_input, build_models, draw_latents, update_ema
 from ndiv_train.models.autoencoder import ConvAutoencoder, images_to_tensor, tensor_to_images
 from ndiv_train.models.discriminator import Discriminator

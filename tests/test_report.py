@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 from ndiv_data.errors import NdivError
-from ndiv_train import evaluate, references, report
+from ndiv_train.evaluation import evaluate
+from ndiv_train.evaluation import references
+from ndiv_train.evaluation.truth import load_truth
+from ndiv_train.evaluation import report
 
 
 class Rows:
@@ -27,11 +30,11 @@ class Rows:
 
 @pytest.fixture(scope="module")
 def evals(tmp_path_factory):
-    from ndiv_data.build import GenerateRequest, generate
+    from ndiv_data.generate import GenerateRequest, generate
 
     root = tmp_path_factory.mktemp("report")
     generate(GenerateRequest("ball", root / "data", n=400, dense_n=2000, seed=0, image_size=32))
-    truth = references.load_truth(root / "data" / "dense.h5")
+    truth = load_truth(root / "data" / "dense.h5")
     train = references.load_train(root / "data" / "sparse.h5", truth)
     paths = []
     for method, spread in (("vae", 0.5), ("gan", 0.3), ("ndiv", 0.05)):

@@ -9,8 +9,8 @@ import pytest
 
 from ndiv_cli.common import run as run_cli
 from ndiv_cli.train import app
-from ndiv_train.fit import fit
-from ndiv_train.runs import plan_run
+from ndiv_train.train.fit import fit
+from ndiv_train.train.runs import plan_run
 from ndiv_train.sample import load_run
 from tests.train_data import write_tiny
 

@@ -11,12 +11,15 @@ import numpy as np
 import pytest
 
 import ndiv_data
-from ndiv_data.build import GenerateRequest, generate
 from ndiv_data.errors import DatasetError
+from ndiv_data.generate import GenerateRequest, generate
 from ndiv_data.io import schema
+from ndiv_data.io.checksums import file_sha256
 from ndiv_data.io.validate import validate
-from ndiv_data.io.writer import file_sha256
-from ndiv_train import evaluate, references, report
+from ndiv_train.evaluation import evaluate
+from ndiv_train.evaluation import references
+from ndiv_train.evaluation.truth import load_truth
+from ndiv_train.evaluation import report
 
 SMALL = {"n": 60, "dense_n": 64, "states": 4, "test_states": 1, "seed": 2, "image_size": 16}
 K = 2
@@ -86,7 +89,7 @@ def test_state_set_is_an_optional_attribute_in_the_spec():
 
 def test_train_row_is_the_states_own_training_actions(rope):
     folder = rope / "one"
-    truth = references.load_truth(folder / "dense_seen.h5")
+    truth = load_truth(folder / "dense_seen.h5")
     assert truth.seen and truth.state_ids == tuple(range(K))
     train = references.load_train(folder / "sparse.h5", truth)
     with ndiv_data.open(folder / "sparse.h5") as ds:
@@ -100,7 +103,7 @@ def test_train_row_is_the_states_own_training_actions(rope):
         np.testing.assert_allclose(truth.normalize(samples[f"train/{r}/actions"]), expected[r], atol=1e-5)
         assert result["per_state"]["train"][r]["next_jsd"] is not None  # the sparse next states come along
     assert len(train.actions) == len(rows)  # the pooled actions stay for held-out files
-    held = references.load_truth(folder / "dense.h5")
+    held = load_truth(folder / "dense.h5")
     assert not held.seen and references.load_train(folder / "sparse.h5", held).per_state is None
     held_result, _ = evaluate.evaluate(held, references.load_train(folder / "sparse.h5", held), {},
                                        {"method": "none"}, seed=0)
@@ -109,7 +112,7 @@ def test_train_row_is_the_states_own_training_actions(rope):
 
 def test_a_foreign_sparse_file_is_one_line(rope, tmp_path):
     generate(GenerateRequest("rope", tmp_path, dense=False, **(SMALL | {"seed": 3})))
-    truth = references.load_truth(rope / "one" / "dense_seen.h5")
+    truth = load_truth(rope / "one" / "dense_seen.h5")
     with pytest.raises(DatasetError, match="not the sparse file") as caught:
         references.load_train(tmp_path / "sparse.h5", truth)
     assert "\n" not in str(caught.value)
@@ -132,7 +135,7 @@ class Rows:
 def test_report_keeps_seen_states_in_their_own_tables(rope, tmp_path):
     folder, paths, values = rope / "one", [], {}
     for name in ("dense", "dense_seen"):
-        truth = references.load_truth(folder / f"{name}.h5")
+        truth = load_truth(folder / f"{name}.h5")
         train = references.load_train(folder / "sparse.h5", truth)
         for method, spread in (("vae", 0.6), ("gan", 0.3), ("ndiv", 0.05)):
             result, samples = evaluate.evaluate(truth, train, {method: Rows(spread)}, {"method": method}, seed=0)
@@ -186,8 +189,8 @@ TINY = {"hidden": 32, "feature_dim": 8, "latent_dim": 3, "ae_batch": 8, "samples
 def test_evaluate_run_on_seen_states_checks_the_runs_sparse_file(rope, tmp_path):
     import shutil
 
-    from ndiv_train.fit import fit
-    from ndiv_train.runs import plan_run
+    from ndiv_train.train.fit import fit
+    from ndiv_train.train.runs import plan_run
 
     folder = tmp_path / "data"
     shutil.copytree(rope / "one", folder)

@@ -24,7 +24,7 @@ class Sizes:
 
 def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     """ae, gen, dyn always; disc for ndiv/gan; post (q(z|a,s)) for vae; gen_ema (a frozen copy of gen,
-    updated as a moving average by fit.py, sampled from by sample.py) when cfg.ema > 0. Initialised from cfg.seed."""
+    updated as a moving average by train/fit.py, sampled from by sample/trained_run.py) when cfg.ema > 0. Initialised from cfg.seed."""
     torch.manual_seed(cfg.seed)
     f = cfg.feature_dim
     if cfg.state_encoder == "conv":

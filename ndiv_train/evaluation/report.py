@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_train.evaluate import read_eval
-from ndiv_train.references import REFERENCES
-from ndiv_train.scoring import METRIC_BY_KEY, METRICS
+from ndiv_train.evaluation.evaluate import read_eval
+from ndiv_train.evaluation.references import REFERENCES
+from ndiv_train.evaluation.scoring import METRIC_BY_KEY, METRICS
 
 METHOD_ORDER = ("vae", "gan", "ndiv")
 TIE_FRACTION = 0.1
@@ -27,7 +27,7 @@ RESIM_KEYS = ("outcome_validity", "resim_error", "resim_fd", "resim_sw", "resim_
 GROUPS = (("As in the seed", SEED_KEYS),
           ("Beyond the seed", tuple(m.key for m in METRICS if m.key not in SEED_KEYS + RESIM_KEYS)),
           ("Re-simulation (scripts/resimulate.py)", RESIM_KEYS))
-CLAIM_KEYS = ("jsd", "sw", "coverage")  # ndiv must beat both baselines on these (issue 6)
+CLAIM_KEYS = ("jsd", "sw", "coverage")  # the report checks that ndiv beats both baselines on these
 SEEN = "seen"  # the eval JSON's state_set of a seen-states evaluation
 SEEN_HEADING = "{task} — seen states (training states)"
 
@@ -198,7 +198,7 @@ def write_report(paths, out, figures: bool = True) -> list[Path]:
     write_csv(written[1], table, seen_table)
     written[2].write_text(json.dumps(payload, indent=1, sort_keys=True))
     if figures:
-        from ndiv_train.figures import write_figures
+        from ndiv_train.evaluation.figures import write_figures
 
         written += write_figures(held, out)
         if seen:

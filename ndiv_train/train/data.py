@@ -69,9 +69,10 @@ def open_training_file(path) -> DatasetInfo:
 class TrainingData:
     """Tensors of the training split (and the states table), on `device`."""
 
-    def __init__(self, path, device: str = "cpu"):
+    def __init__(self, path, device: str = "cpu", info: DatasetInfo | None = None):
+        """`info`: the file's DatasetInfo when the caller has validated it already (a RunPlan has)."""
         self.path = Path(path).resolve()
-        self.info = open_training_file(path)
+        self.info = info if info is not None else open_training_file(path)
         with NdivDataset(path) as ds:
             rows = np.sort(ds.split("train"))
             if rows.size == 0:

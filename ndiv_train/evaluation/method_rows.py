@@ -1,6 +1,6 @@
 """A trained run as rows of the evaluation table: the method itself and its DRS extra row.
 
-Wraps `ndiv_train.sample.TrainedRun` (the trainer's documented API) in the `evaluate.Sampler`
+Wraps `ndiv_train.sample.TrainedRun` (the trainer's documented API) in the `evaluation.evaluate.Sampler`
 methods; one test state at a time, so held-out states of the dense file are the conditioning.
 """
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from ndiv_data.errors import NdivError
-from ndiv_train.references import StateTruth, Truth
+from ndiv_train.evaluation.truth import StateTruth, Truth
 
 DRS_BURN_IN = 10_000
 DRS_PERCENTILE = 80.0

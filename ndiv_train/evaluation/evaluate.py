@@ -17,9 +17,11 @@ from typing import Protocol
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_train import scoring
-from ndiv_train.references import (REFERENCES, StateTruth, Truth, TrainSamples, check_seen_sparse, load_train,
-                                   load_truth, reference_samples)
+from ndiv_data.io.atomic import atomic_write, write_text_atomic
+from ndiv_train.evaluation import scoring
+from ndiv_train.evaluation.references import (REFERENCES, TrainSamples, check_seen_sparse, load_train,
+                                              reference_samples)
+from ndiv_train.evaluation.truth import StateTruth, Truth, load_truth
 
 EVAL_SCHEMA = "ndiv.eval"
 EVAL_VERSION = 1
@@ -36,7 +38,8 @@ class Sampler(Protocol):
         """Next states (n, S) its forward model predicts for normalised actions, or None."""
 
 
-def _row_samples(name, sampler, state, train, n, rng, refs):
+def _row_samples(name, sampler, state, n, rng, refs):
+    """A row's normalised actions at one state and the next states it predicts (None without a model)."""
     if name in REFERENCES:
         return refs[name]
     actions = np.asarray(sampler.sample(state, n, rng), np.float64)
@@ -45,7 +48,8 @@ def _row_samples(name, sampler, state, train, n, rng, refs):
 
 def evaluate_samplers(truth: Truth, train: TrainSamples, samplers: dict, seed: int = 0,
                       progress=None) -> tuple[dict, dict]:
-    """(rows, per_state, samples) for the method rows in `samplers` plus the four references."""
+    """({"rows": metric means over states, "per_state": per-state scores}, samples) of the method rows in
+    `samplers` plus the four references; `samples` holds the kept actions and next states per row and state."""
     rng = np.random.default_rng(seed)
     names = list(samplers) + list(REFERENCES)
     per_state = {name: [] for name in names}
@@ -58,7 +62,7 @@ def evaluate_samplers(truth: Truth, train: TrainSamples, samplers: dict, seed: i
         samples[f"state/{state.row}/image"] = state.image
         samples[f"state/{state.row}/state"] = state.state
         for name in names:
-            actions, next_states = _row_samples(name, samplers.get(name), state, train, truth.n, rng, refs)
+            actions, next_states = _row_samples(name, samplers.get(name), state, truth.n, rng, refs)
             scores = scoring.score_sample(actions, next_states, state, truth)
             sampler = samplers.get(name)
             if getattr(sampler, "prior", None) is not None:  # latent models: safe interpolation
@@ -75,13 +79,13 @@ def evaluate_samplers(truth: Truth, train: TrainSamples, samplers: dict, seed: i
 
 
 def write_eval(out: Path, result: dict, samples: dict) -> Path:
-    """eval.json and samples.npz beside it; the json is written last, via a temporary file."""
+    """eval.json and its samples.npz beside it, each atomically; the json last, so an eval.json is never
+    newer than the samples it describes."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(samples_path(out), **{k: np.asarray(v) for k, v in samples.items()})
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(result, indent=1, sort_keys=True))
-    tmp.replace(out)
+    with atomic_write(samples_path(out)) as tmp, open(tmp, "wb") as handle:  # a handle: savez adds no suffix
+        np.savez_compressed(handle, **{k: np.asarray(v) for k, v in samples.items()})
+    write_text_atomic(out, json.dumps(result, indent=1, sort_keys=True))
     return out
 
 
@@ -120,7 +124,7 @@ def evaluate(truth: Truth, train: TrainSamples, samplers: dict, meta: dict, seed
 
 def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, progress_factory=None) -> dict:
     """Evaluate a trained run (and its extra rows) against `dense`; write `out` (eval.json)."""
-    from ndiv_train.run_sampler import open_run_samplers
+    from ndiv_train.evaluation.method_rows import open_run_samplers
 
     truth = load_truth(dense, n=n, max_states=max_states)
     method, seed, samplers, run_sparse = open_run_samplers(run_dir, truth)

@@ -18,8 +18,8 @@ import numpy as np
 
 from ndiv_data import render
 from ndiv_data.io.reader import NdivDataset
-from ndiv_train.evaluate import samples_path
-from ndiv_train.references import StateFrame
+from ndiv_train.evaluation.evaluate import samples_path
+from ndiv_train.evaluation.truth import StateFrame
 
 PANEL = 256
 ARROWS = 40

@@ -6,13 +6,13 @@ with torch.load(weights_only=True): plain tensors, numbers, strings, lists and d
 """
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 
 import torch
 
 from ndiv_data.errors import NdivError
+from ndiv_data.io.atomic import atomic_write
 
 PATTERN = re.compile(r"step_(\d+)\.pt$")
 
@@ -37,9 +37,8 @@ def save_checkpoint(run_dir: Path, step: int, payload: dict, keep: int) -> Path:
     folder = checkpoint_dir(run_dir)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"step_{step:07d}.pt"
-    tmp = folder / f".{path.name}.tmp-{os.getpid()}"
-    torch.save(payload | {"step": step}, tmp)
-    os.replace(tmp, path)  # a reader (or a crash) never sees half a checkpoint
+    with atomic_write(path) as tmp:  # a reader (or a crash) never sees half a checkpoint
+        torch.save(payload | {"step": step}, tmp)
     for old in list_checkpoints(run_dir)[:-keep]:
         old.unlink(missing_ok=True)
     return path

@@ -12,13 +12,13 @@ from pathlib import Path
 import torch
 
 from ndiv_data.errors import NdivError
-from ndiv_train import distributed as ddp
-from ndiv_train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
-from ndiv_train.data import TrainingData
+from ndiv_train.train import distributed as ddp
+from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
+from ndiv_train.train.data import TrainingData
 from ndiv_train.models import Sizes, build_models, update_ema
-from ndiv_train.runlog import CsvLog, format_losses, progress_bar
-from ndiv_train.runs import RunPlan, write_run_files
-from ndiv_train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
+from ndiv_train.train.runlog import CsvLog, format_losses, progress_bar
+from ndiv_train.train.runs import RunPlan, write_run_files
+from ndiv_train.train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
 
 
 @dataclass(frozen=True)
@@ -63,11 +63,11 @@ def payload(cfg, data, nets, opts, rng_states, elapsed: float) -> dict:
     }
 
 
-def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
+def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
     cfg = plan.cfg
     if ctx.device == "cpu":
         torch.set_num_threads(cfg.cpu_threads)  # measured: 1 thread is 2-20x faster here (docs/training.md)
-    data = TrainingData(plan.data_path, ctx.device)
+    data = TrainingData(plan.data_path, ctx.device, plan.info)
     sizes = Sizes(data.info.action_dim, data.info.state_dim, data.info.image_size)
     nets = build_models(cfg, sizes).to(ctx.device)
     opts = make_optimizers(cfg, nets)
@@ -123,7 +123,7 @@ def train(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitResult:
 
 def _worker(rank: int, world: int, plan: RunPlan, progress: bool) -> None:
     with ddp.spawned_rank(rank, world, plan.cfg.device) as ctx:
-        train(plan, ctx, progress)
+        train_loop(plan, ctx, progress)
 
 
 def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
@@ -137,7 +137,7 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
             if ctx.is_main:
                 write_run_files(plan)
             ddp.barrier(ctx)
-            result = train(plan, ctx, progress)
+            result = train_loop(plan, ctx, progress)
             ddp.barrier(ctx)  # leave together: see ddp.finish
             return result
         finally:
@@ -145,7 +145,7 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
     ddp.rank_device(plan.cfg.device, 0)  # a missing GPU is a clear error here, not in a child process
     write_run_files(plan)
     if nproc == 1:
-        return train(plan, ddp.Context(0, 1, ddp.rank_device(plan.cfg.device, 0)), progress)
+        return train_loop(plan, ddp.Context(0, 1, ddp.rank_device(plan.cfg.device, 0)), progress)
     t0 = time.perf_counter()
     ddp.spawn(_worker, nproc, (plan, progress))
     return FitResult(plan.run_dir, plan.cfg.total_steps, time.perf_counter() - t0, {}, latest_checkpoint(plan.run_dir))

@@ -13,9 +13,11 @@ from pathlib import Path
 import torch
 
 from ndiv_data.errors import NdivError
-from ndiv_train.checkpoint import latest_checkpoint
-from ndiv_train.config import TrainConfig, apply_overrides, config_from_dict, save_config
-from ndiv_train.data import find_default_data, open_training_file
+from ndiv_data.io.reader import DatasetInfo
+from ndiv_data.io.atomic import write_text_atomic
+from ndiv_train.train.checkpoint import latest_checkpoint
+from ndiv_train.train.config import TrainConfig, apply_overrides, config_from_dict, save_config
+from ndiv_train.train.data import find_default_data, open_training_file
 
 DEFAULT_RUNS_ROOT = Path("runs")
 # what may change when a run is resumed: its length and where/how often it reports, nothing it learns from
@@ -24,10 +26,13 @@ RESUMABLE = {"steps", "device", "cpu_threads", "checkpoint_every", "log_every", 
 
 @dataclass(frozen=True)
 class RunPlan:
+    """What `fit` needs, checked once: the config, the validated training file and its info, the folder."""
+
     cfg: TrainConfig
     data_path: Path
     run_dir: Path
     resume: bool
+    info: DatasetInfo  # the training file's header, from its one validation in plan_run
 
 
 def default_run_dir(task: str, method: str, seed: int, root: Path = DEFAULT_RUNS_ROOT) -> Path:
@@ -64,15 +69,14 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
                             "its learning-rate schedule spans them (start a new run instead)")
         cfg = apply_overrides(saved, values, source).check()
         data_path = Path(data) if data else Path(read_run_json(out)["data"])
-        open_training_file(data_path)
-        return RunPlan(cfg, data_path, Path(out), True)
+        return RunPlan(cfg, data_path, Path(out), True, open_training_file(data_path))
     cfg = config_from_dict(values, source)
     data_path = Path(data) if data else find_default_data()
     info = open_training_file(data_path)
     run_dir = Path(out) if out else default_run_dir(info.task, cfg.method, cfg.seed)
     if (run_dir / "config.json").exists() or latest_checkpoint(run_dir):
         raise NdivError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another --out")
-    return RunPlan(cfg, data_path, run_dir, False)
+    return RunPlan(cfg, data_path, run_dir, False, info)
 
 
 def write_run_files(plan: RunPlan) -> None:
@@ -84,12 +88,11 @@ def write_run_files(plan: RunPlan) -> None:
     save_config(plan.cfg, plan.run_dir / "config.json")
     if plan.resume:
         return
-    info = open_training_file(plan.data_path)
     body = {
         "data": str(Path(plan.data_path).resolve()),
-        "task": info.task,
+        "task": plan.info.task,
         "method": plan.cfg.method,
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "torch": torch.__version__,
     }
-    (plan.run_dir / "run.json").write_text(json.dumps(body, indent=2) + "\n")
+    write_text_atomic(plan.run_dir / "run.json", json.dumps(body, indent=2) + "\n")

@@ -8,7 +8,6 @@ atomic write. Its `schema` is `ndiv.samples` (not a dataset: no splits, no const
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import h5py
@@ -16,7 +15,8 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
-from ndiv_data.io.writer import array_sha256
+from ndiv_data.io.atomic import atomic_write
+from ndiv_data.io.checksums import array_sha256
 from ndiv_train.sample import load_run
 
 SAMPLES_SCHEMA = "ndiv.samples"
@@ -82,15 +82,12 @@ def write_samples(path: Path, attrs: dict, arrays: dict) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise NdivError(f"cannot create folder {path.parent}: {exc.strerror}") from None
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        with h5py.File(tmp, "w") as f:
+        with atomic_write(path) as tmp, h5py.File(tmp, "w") as f:
             f.attrs.update(attrs)
             for name, array in arrays.items():
                 dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
                 dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
-        os.replace(tmp, path)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise NdivError(f"cannot write {path}: {exc}") from None
     return path

@@ -1,4 +1,4 @@
-"""A trained run as a Python object, and `ndiv-train sample`'s file.
+"""A trained run as a Python object: its networks at a checkpoint, sampling and the forward model.
 
     from ndiv_train.sample import load_run
     run = load_run("runs/ball-ndiv-s0")            # latest checkpoint; load_run(dir, checkpoint=PATH)
@@ -23,12 +23,12 @@ import torch
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io.reader import NdivDataset
-from ndiv_train.checkpoint import latest_checkpoint, load_checkpoint, restore
-from ndiv_train.config import config_from_dict
-from ndiv_train.data import Standardizer
+from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, restore
+from ndiv_train.train.config import config_from_dict
+from ndiv_train.train.data import Standardizer
 from ndiv_train.models import Sizes, ae_input, build_models, draw_latents_numpy, latent_prior
 from ndiv_train.models.autoencoder import tensor_to_images
-from ndiv_train.runs import read_run_json
+from ndiv_train.train.runs import read_run_json
 
 CHUNK = 65536  # rows per forward pass when sampling
 

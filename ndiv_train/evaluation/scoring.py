@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ndiv_train import metrics
-from ndiv_train.references import StateTruth, Truth
+from ndiv_train.evaluation import metrics
+from ndiv_train.evaluation.truth import StateTruth, Truth
 
 JSD_BINS = 20
 INTERP_PAIRS = 100

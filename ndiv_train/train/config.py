@@ -2,8 +2,9 @@
 
 Every field can be set from a JSON or TOML file (`--config FILE`) or on the command line
 (`--set name=value`); an unknown name or a wrong type is a one-line NdivError, never a silent default.
-The defaults were measured on the ball task: benchmarks/train_ball_sweep.py (docs/training.md) first,
-then the config exploration of docs/results.md (lr 3e-4 with 16,000 steps; G's moving average).
+The defaults were measured on the ball task (benchmarks/train_ball_sweep.py; docs/training.md, "What the
+tuning measured": lr 3e-4 with 16,000 steps, G's moving average); the per-task settings of Table 1 are
+the presets in ndiv_train/presets/ (train/presets.py).
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ndiv_data.errors import NdivError
+from ndiv_data.io.atomic import write_text_atomic
 
 METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
@@ -193,7 +195,7 @@ def load_config_file(path) -> dict:
 
 
 def save_config(cfg: TrainConfig, path: Path) -> None:
-    path.write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    write_text_atomic(path, json.dumps(cfg.to_dict(), indent=2) + "\n")
 
 
 def config_from_dict(values: dict, source: str) -> TrainConfig:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import torch
 
-from ndiv_train import losses
+from ndiv_train.train import losses
 from ndiv_train.models import ae_input, draw_latents
 
 
