@@ -25,31 +25,17 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ndiv_train.train.presets import preset_path
+
 HERE = Path(__file__).resolve().parent
 # Extra rows beyond the seed: a name usable in --methods -> (the trainer's method, its config overrides).
-VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/results.md)
-# Per-task settings of the full run, measured on ball (docs/results.md, "Last screens", "Third session", "Sixth
-# session" and "Seventh session"): every method trains 24,000 steps; the ndiv rows train 32,000, draw 512 samples
-# per state with the ndiv weight scaled to match (the term's pull falls like 1/N, docs/training.md) and see the real
-# actions through instance noise of std 0.02. Weight 80 (3 seeds: JSD 0.049, validity 0.916, coverage 0.898);
-# weight 40, the previous setting (the seventh run's first pass): 0.051, 0.933, 0.883; at the fifth run's 128
-# samples, weight 10, noise 0.01 and 24,000 steps: 0.064, 0.910, 0.871. The ndiv+codes row keeps weight 40 (its
-# fits of the first pass; 80 was not tried with codes). The baselines keep 32 samples and no noise: at 128 the
-# cGAN's discriminator died (validity 0), and with the noise too; the cVAE changed with neither (JSD 0.154 and
-# 0.151, against 0.157). On rope (shared cells, one seed, "Fourth session") the noise helped ndiv's JSD, SW and
-# coverage at the defaults' 16,000 steps; on roller (3 seeds, "Fourth session: instance noise on roller") it took
-# ndiv's SW from 0.140 to 0.116 and its JSD from 0.200 to 0.183.
-# {task: {trainer method, extra row (after its method's) or "*": fit options}}.
-TUNED = {"ball": {"*": ["--steps", "24000"],
-                  "ndiv": ["--steps", "32000", "--set", "samples_per_state=512", "--set", "ndiv_lambda=80",
-                           "--set", "real_noise=0.02"],
-                  "ndiv+codes": ["--set", "ndiv_lambda=40"]},
-         "rope": {"ndiv": ["--set", "real_noise=0.01"]},
-         "roller": {"ndiv": ["--set", "real_noise=0.01"]}}
+VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/training.md)
+# The full run trains each row with its preset, ndiv_train/presets/TASK/ROW.toml, where one exists (the
+# measured settings, each file saying why); the quick run uses the trainer's defaults with short fits.
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
-        "steps": None, "ae_steps": None, "resim_actions": 1000, "tuned": TUNED}
+        "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
-         "steps": 1000, "ae_steps": 100, "resim_actions": 500, "tuned": {}}
+         "steps": 1000, "ae_steps": 100, "resim_actions": 500, "presets": False}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 
 
@@ -122,11 +108,10 @@ def threads_env(threads: int) -> dict:
 
 def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: dict, threads: int) -> None:
     method, overrides = VARIANTS.get(row, (row, []))
-    tuned = cfg["tuned"].get(task, {})
-    own = tuned.get(row, []) if row != method else []  # an extra row's own settings, after its method's
+    preset = preset_path(task, row) if cfg["presets"] else None
     argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
-            "--out", str(run), "--quiet", *tuned.get("*", []), *tuned.get(method, []), *own, *overrides]
-    argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # after the tuned ones: the last one counts
+            "--out", str(run), "--quiet", *(["--config", str(preset)] if preset else []), *overrides]
+    argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # an option overrides the preset's value
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
     if (run / "config.json").exists():
         argv.append("--resume")  # finishes an interrupted run; a finished one returns at once

@@ -30,24 +30,32 @@ def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     assert not any(l.startswith(("generate", "evaluate")) for l in labels)
 
 
-def test_per_task_settings_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
+def test_presets_reach_the_fit_and_an_explicit_steps_wins(tmp_path, monkeypatch):
+    from ndiv_train.train import presets
     from tests.train_data import write_tiny
 
     rep = load_script("reproduce")
-    write_tiny(tmp_path / "sparse.h5", num_states=2, per_state=6, image_size=16)
+    shipped = tmp_path / "presets" / "tiny"
+    shipped.mkdir(parents=True)
+    (shipped / "gan.toml").write_text('method = "gan"\nsteps = 3\n')
+    (shipped / "ndiv.toml").write_text('method = "ndiv"\nsteps = 3\nsamples_per_state = 6\nhidden = 24\n')
+    (shipped / "ndiv+codes.toml").write_text('method = "ndiv"\nsteps = 3\nsamples_per_state = 6\nhidden = 16\n')
+    monkeypatch.setattr(presets, "PRESETS_DIR", tmp_path / "presets")
+    data = tmp_path / "data"
+    write_tiny(data / "sparse.h5", num_states=2, per_state=6, image_size=16)
     log = rep.Log(tmp_path, {})
-    cfg = dict(rep.QUICK, steps=None, ae_steps=2,
-               tuned={"tiny": {"*": ["--steps", "3"], "ndiv": ["--set", "samples_per_state=6", "--set", "hidden=24"],
-                               "ndiv+codes": ["--set", "hidden=16"]}})
+    cfg = dict(rep.QUICK, steps=None, ae_steps=2, presets=True)
+    runs = tmp_path / "runs"
     for method in ("gan", "ndiv+codes"):
-        rep.fit(log, tmp_path, "tiny", tmp_path / method, method, 0, cfg, 1)
-    rep.fit(log, tmp_path, "other", tmp_path / "untuned", "ndiv", 0, dict(cfg, steps=2), 1)
-    rep.fit(log, tmp_path, "tiny", tmp_path / "explicit", "ndiv", 0, dict(cfg, steps=2), 1)
-    config = {p.name: json.loads((p / "config.json").read_text()) for p in tmp_path.iterdir() if p.is_dir()}
-    assert config["gan"]["steps"] == 3 and config["gan"]["samples_per_state"] == 32  # "*" only
+        rep.fit(log, data, "tiny", runs / method, method, 0, cfg, 1)
+    rep.fit(log, data, "other", runs / "no-preset", "ndiv", 0, dict(cfg, steps=2), 1)
+    rep.fit(log, data, "tiny", runs / "explicit", "ndiv", 0, dict(cfg, steps=2), 1)
+    rep.fit(log, data, "tiny", runs / "quick", "ndiv", 0, dict(cfg, steps=2, presets=False), 1)
+    config = {p.name: json.loads((p / "config.json").read_text()) for p in runs.iterdir()}
+    assert config["gan"]["steps"] == 3 and config["gan"]["samples_per_state"] == 32  # the gan row's file
     codes = config["ndiv+codes"]
-    assert (codes["steps"], codes["samples_per_state"], codes["latent_codes"]) == (3, 6, 8)  # the variant's too
-    assert (codes["hidden"], config["explicit"]["hidden"]) == (16, 24)  # the row's own setting beats its method's
-    assert (config["untuned"]["steps"], config["untuned"]["samples_per_state"]) == (2, 32)
-    assert (config["explicit"]["steps"], config["explicit"]["samples_per_state"]) == (2, 6)  # --steps beats tuned
-    assert rep.FULL["tuned"] == rep.TUNED and rep.QUICK["tuned"] == {}
+    assert (codes["steps"], codes["samples_per_state"], codes["latent_codes"], codes["hidden"]) == (3, 6, 8, 16)
+    assert (config["no-preset"]["steps"], config["no-preset"]["samples_per_state"]) == (2, 32)
+    assert (config["explicit"]["steps"], config["explicit"]["samples_per_state"]) == (2, 6)  # --steps beats the file
+    assert (config["quick"]["samples_per_state"], config["quick"]["hidden"]) == (32, 128)  # presets off
+    assert rep.FULL["presets"] and not rep.QUICK["presets"]
