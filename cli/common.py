@@ -7,7 +7,11 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ndiv_data.errors import NdivError
+from ndiv_data.errors import Interrupted, NdivError
+from ndiv_data.io.atomic import DISK_FULL
+from ndiv_data.io.signals import interrupts_as_exception
+
+INTERRUPTED = "interrupted; no output was left half-written (complete files from before are unchanged)"
 
 console = Console(stderr=True)
 
@@ -18,23 +22,29 @@ def new_app(help_text: str) -> typer.Typer:
 
 
 def run(app: typer.Typer, prog: str, argv=None) -> int:
-    """Run a typer app; bad input ends in one `error:` line and a non-zero exit, never a traceback."""
+    """Run a typer app; bad input ends in one `error:` line and a non-zero exit, never a traceback.
+
+    Ctrl-C and SIGTERM end in one `error: interrupted` line and exit 130 (io/signals.py).
+    """
+    interrupts_as_exception()
     try:
         # without standalone mode, click returns the code of a typer.Exit instead of raising it
         code = app(args=argv, prog_name=prog, standalone_mode=False)
     except typer.Exit as exc:
         return exc.exit_code
-    except typer.Abort:
-        print(f"{prog}: error: interrupted", file=sys.stderr)
+    except (Interrupted, KeyboardInterrupt, typer.Abort):
+        print(f"{prog}: error: {INTERRUPTED}", file=sys.stderr)
         return 130
     except NdivError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"{prog}: error: interrupted (nothing was written at the final path)", file=sys.stderr)
-        return 130
     except OSError as exc:
-        print(f"{prog}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        hint = " (free some space; complete files from before are unchanged)" if exc.errno in DISK_FULL else ""
+        print(f"{prog}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": ") + hint, file=sys.stderr)
+        return 1
+    except (OverflowError, MemoryError) as exc:  # a number too large for the arrays it sizes
+        print(f"{prog}: error: a value is too large ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})",
+              file=sys.stderr)
         return 1
     except Exception as exc:
         # Usage errors come from click or from the copy of click that newer typer vendors: match by shape.

@@ -7,3 +7,8 @@ class NdivError(Exception):
 
 class DatasetError(NdivError):
     """A file that is not a valid ndiv dataset: foreign, wrong version, corrupt or truncated."""
+
+
+class Interrupted(BaseException):
+    """Ctrl-C or SIGTERM under the command-line programs (io/signals.py). Not a KeyboardInterrupt, which
+    click would catch, print a blank line for and re-raise as an Abort: the programs print one line."""

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 
 import numpy as np
 
+from ndiv_data.errors import NdivError
+from ndiv_data.io.signals import ignore_interrupts
 from ndiv_data.tasks.base import STREAM_DENSE, STREAM_SPARSE, STREAM_SPLIT, rng_for
 
 BLOCK = 256  # accepted samples per work unit
@@ -91,8 +94,6 @@ def run_units(job: Job, units: list[Unit]) -> dict:
             have[k] += len(sel)
     short = [u for k, u in enumerate(units) if have[k] < u.count]
     if short:
-        from ndiv_data.errors import NdivError
-
         raise NdivError(f"task {task.name}: state {short[0].state_id} found too few valid actions (its region is nearly empty)")
     rows = [c for chunks in kept for c in chunks]
     action = np.concatenate([r[0] for r in rows]).astype(np.float32)
@@ -135,14 +136,34 @@ def run_parallel(job: Job, units: list[Unit], workers: int = 1, progress=None) -
             if progress:
                 progress(sum(u.count for u in chunk))
         return _concat(parts)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    # workers ignore SIGINT: Ctrl-C reaches the whole process group, and only the parent reports it
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=ignore_interrupts)
+    try:
         futures = {pool.submit(run_units, job, chunk): k for k, chunk in enumerate(chunks)}
         for future in as_completed(futures):
             k = futures[future]
             parts[k] = future.result()
             if progress:
                 progress(sum(u.count for u in chunks[k]))
+    except BrokenProcessPool:
+        _stop(pool)
+        raise NdivError("a worker process died (killed by a signal or out of memory); nothing was written") from None
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown()
     return _concat(parts)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """End the workers now: an interrupt or a failure must not wait for the chunks still running."""
+    processes = list((pool._processes or {}).values())  # the executor offers no public way to kill them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(timeout=5)
 
 
 def make_splits(num_samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

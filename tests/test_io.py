@@ -153,12 +153,11 @@ def test_interrupted_write_leaves_old_file_and_no_temporary(ball_dir, tmp_path, 
     writer.write_dataset(target, attrs, arrays)
     before = file_sha256(target)
 
-    def interrupted(path, *args):
-        with h5py.File(path, "w") as f:
-            f["action"] = np.zeros(3)
+    def interrupted(f, *args):
+        f["action"] = np.zeros(3)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(writer, "_write_h5", interrupted)
+    monkeypatch.setattr(writer, "_fill_h5", interrupted)
     with pytest.raises(KeyboardInterrupt):
         writer.write_dataset(target, attrs, arrays)
     assert file_sha256(target) == before

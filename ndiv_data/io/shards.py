@@ -19,11 +19,13 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
-from ndiv_data.io.atomic import atomic_write
 from ndiv_data.io.checksums import array_sha256
+from ndiv_data.io.h5write import write_h5
 
 SHARD_FORMAT = "1"
 ROW_NAMES = ("action", "state_index", "next_state", "next_image", "component")
+HEADER = ("ndiv_shard", "kind", "request", "generator", "shard_index", "shard_count", "unit_start", "unit_stop",
+          "num_units")
 
 
 def parse_shard(text: str | None) -> tuple[int, int] | None:
@@ -51,19 +53,21 @@ def write_shard(path, kind: str, request: dict, generator: dict, shard: tuple[in
     path.parent.mkdir(parents=True, exist_ok=True)
     index, count = shard
     start, stop, total = units
-    with atomic_write(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["ndiv_shard"] = SHARD_FORMAT
-            f.attrs["kind"] = kind
-            f.attrs["request"] = json.dumps(request, sort_keys=True)
-            f.attrs["generator"] = json.dumps(generator, sort_keys=True)
-            for name, value in (("shard_index", index), ("shard_count", count),
-                                ("unit_start", start), ("unit_stop", stop), ("num_units", total)):
-                f.attrs[name] = int(value)
-            for name in ROW_NAMES:
-                array = np.asarray(rows[name])
-                dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
-                dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
+
+    def fill(f: h5py.File) -> None:
+        f.attrs["ndiv_shard"] = SHARD_FORMAT
+        f.attrs["kind"] = kind
+        f.attrs["request"] = json.dumps(request, sort_keys=True)
+        f.attrs["generator"] = json.dumps(generator, sort_keys=True)
+        for name, value in (("shard_index", index), ("shard_count", count),
+                            ("unit_start", start), ("unit_stop", stop), ("num_units", total)):
+            f.attrs[name] = int(value)
+        for name in ROW_NAMES:
+            array = np.asarray(rows[name])
+            dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
+            dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
+
+    write_h5(path, fill)
     return path
 
 
@@ -75,21 +79,29 @@ def read_shard(path) -> dict:
             if f.attrs.get("ndiv_shard") is None:
                 raise NdivError(f"{path} is not an ndiv shard file (made by `ndiv-data generate --shard`)")
             head = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+            missing = [k for k in HEADER if k not in head]
+            if missing:
+                raise NdivError(f"{path} is not a complete shard file: it lacks {', '.join(missing)}")
             rows = {}
             for name in ROW_NAMES:
                 data = f[name][()]
                 if array_sha256(data) != f[name].attrs[schema.CHECKSUM_ATTR]:
                     raise NdivError(f"{path} is corrupt: {name!r} does not match its sha256")
                 rows[name] = data
-    except (OSError, KeyError) as exc:
+    except (OSError, KeyError, ValueError, TypeError) as exc:
         raise NdivError(f"{path} is not a readable shard file ({str(exc).splitlines()[0]})") from None
     if str(head["ndiv_shard"]) != SHARD_FORMAT:
         raise NdivError(f"{path} has shard format {head['ndiv_shard']}, this ndiv reads {SHARD_FORMAT}: "
                         "merge with the ndiv that made it")
-    head["request"] = json.loads(head["request"])
-    head["generator"] = json.loads(head["generator"])
-    for name in ("shard_index", "shard_count", "unit_start", "unit_stop", "num_units"):
-        head[name] = int(head[name])
+    try:
+        head["request"] = json.loads(head["request"])
+        head["generator"] = json.loads(head["generator"])
+        for name in ("shard_index", "shard_count", "unit_start", "unit_stop", "num_units"):
+            head[name] = int(head[name])
+    except (ValueError, TypeError):
+        raise NdivError(f"{path} has a malformed shard header (request, generator or unit counts)") from None
+    if not isinstance(head["request"], dict):
+        raise NdivError(f"{path} has a malformed shard header (its request is not a JSON object)")
     return {"path": path, **head, "rows": rows}
 
 

@@ -1,7 +1,9 @@
-"""Atomic dataset writer: a temporary file in the target folder, verified, then os.replace'd (io/atomic.py).
+"""Atomic dataset writer: built in memory, written to a temporary file, verified, then os.replace'd.
 
 A killed or interrupted run leaves nothing at the final path (at worst a hidden `.NAME.tmp-PID`
-file, removed on the next run), so a reader never sees a half-written dataset.
+file, removed by the next write into the folder), so a reader never sees a half-written dataset
+(io/atomic.py, io/h5write.py). `generate` and `merge` write into a staging folder and commit the
+files of a request together (io/commit.py).
 """
 from __future__ import annotations
 
@@ -14,8 +16,9 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
-from ndiv_data.io.atomic import atomic_write, write_text_atomic
+from ndiv_data.io.atomic import write_text_atomic
 from ndiv_data.io.checksums import array_sha256, file_sha256, sidecar_path
+from ndiv_data.io.h5write import write_h5
 from ndiv_data.io.validate import validate
 
 
@@ -27,18 +30,17 @@ def _attr_value(name: str, value):
     return value
 
 
-def _write_h5(path: Path, attrs: dict, arrays: dict, group_attrs: dict) -> None:
-    with h5py.File(path, "w") as f:
-        for key, value in attrs.items():
-            f.attrs[key] = _attr_value(key, value)
-        for name in sorted(arrays):
-            array = np.asarray(arrays[name])
-            dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
-            dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
-        for group, values in group_attrs.items():
-            grp = f.require_group(group)
-            for key, value in values.items():
-                grp.attrs[key] = _attr_value(key, value)
+def _fill_h5(f: h5py.File, attrs: dict, arrays: dict, group_attrs: dict) -> None:
+    for key, value in attrs.items():
+        f.attrs[key] = _attr_value(key, value)
+    for name in sorted(arrays):
+        array = np.asarray(arrays[name])
+        dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
+        dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
+    for group, values in group_attrs.items():
+        grp = f.require_group(group)
+        for key, value in values.items():
+            grp.attrs[key] = _attr_value(key, value)
 
 
 def features(arrays: dict, attrs: dict) -> dict:
@@ -70,6 +72,7 @@ def write_sidecar(path: Path, attrs: dict, arrays: dict) -> Path:
         "seed": int(attrs["seed"]),
         "num_states": int(attrs["num_states"]),
         "num_samples": int(attrs["num_samples"]),
+        **({"request": str(attrs["request"])} if "request" in attrs else {}),
         "features": features(arrays, attrs),
     }
     return write_text_atomic(side, json.dumps(body, indent=2, sort_keys=True) + "\n")
@@ -88,10 +91,7 @@ def write_dataset(path, attrs: dict, arrays: dict, group_attrs: dict | None = No
         raise NdivError(f"cannot create folder {path.parent}: {exc.strerror}") from None
     if not os.access(path.parent, os.W_OK):
         raise NdivError(f"folder is not writable: {path.parent}")
-    for stale in path.parent.glob(f".{path.name}.tmp-*"):  # left by a killed run
-        stale.unlink(missing_ok=True)
-    with atomic_write(path) as tmp:
-        _write_h5(tmp, attrs, arrays, group_attrs or {})
-        validate(tmp, check_sidecar=False)  # inside the block: a file that fails never replaces `path`
+    write_h5(path, lambda f: _fill_h5(f, attrs, arrays, group_attrs or {}),
+             verify=lambda tmp: validate(tmp, check_sidecar=False))
     write_sidecar(path, attrs, arrays)
     return path

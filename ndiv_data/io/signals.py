@@ -1,0 +1,72 @@
+"""Ctrl-C and SIGTERM as one interrupt, held back while a file is being written.
+
+h5py runs parts of its cleanup in weakref callbacks, and Python swallows an exception raised inside
+one ("Exception ignored in ... KeyboardInterrupt"): a Ctrl-C that lands during an HDF5 write would be
+lost and the command would go on. So every file write runs inside `deferred_signals()`: a SIGINT or
+SIGTERM that arrives there is recorded and delivered again once the block ends, to the handler that
+was in place before (KeyboardInterrupt by default, `Interrupted` under the command-line programs),
+where the caller (io/atomic.py) removes its temporary file and leaves the previous file in place.
+
+`interrupts_as_exception()` makes SIGINT and SIGTERM raise `Interrupted` (the command-line programs
+install it), and `ignore_interrupts()` is the initializer of worker processes: only the parent
+reports an interrupt, once.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Iterator
+
+from ndiv_data.errors import Interrupted
+
+HELD = (signal.SIGINT, signal.SIGTERM)
+_state = {"depth": 0, "pending": None}
+
+
+def _record(signum, _frame) -> None:
+    _state["pending"] = signum
+
+
+def _raise_interrupt(signum, _frame) -> None:
+    raise Interrupted(signal.Signals(signum).name)
+
+
+@contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back for the block; deliver one that arrived right after it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # handlers can only be set in the main thread; other threads never receive signals
+        return
+    if _state["depth"] > 0:  # nested: the outermost block reports
+        _state["depth"] += 1
+        try:
+            yield
+        finally:
+            _state["depth"] -= 1
+        return
+    previous = {sig: signal.getsignal(sig) for sig in HELD}
+    _state["depth"], _state["pending"] = 1, None
+    for sig in HELD:
+        signal.signal(sig, _record)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        _state["depth"] = 0
+        pending, _state["pending"] = _state["pending"], None
+        if pending is not None:
+            signal.raise_signal(pending)  # the restored handler runs now: it raises (or ends the process)
+
+
+def interrupts_as_exception() -> None:
+    """SIGINT and SIGTERM raise `Interrupted` (main thread only)."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in HELD:
+            signal.signal(sig, _raise_interrupt)
+
+
+def ignore_interrupts() -> None:
+    """A worker process's initializer: SIGINT (sent to the whole process group by Ctrl-C) is the parent's."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
