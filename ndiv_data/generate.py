@@ -18,6 +18,8 @@ import numpy as np
 from ndiv_data.constraints import stack_params
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
+from ndiv_data.io.commit import dataset_transaction
+from ndiv_data.io.pairing import request_id
 from ndiv_data.io.shards import shard_path, write_shard
 from ndiv_data.io.writer import write_dataset
 from ndiv_data.rejection import Job, empty_rows, make_splits, plan_units, run_parallel, split_counts
@@ -233,6 +235,7 @@ def assemble_kind(req: GenerateRequest, plan: KindPlan, rows: dict, generator: d
             "description": f"{task.name}: see specs/tasks.md",
         }
     attrs = root_attrs(task, kind, req.seed, len(ids), plan.total, req.image_size)
+    attrs["request"] = request_id(req.content_key())
     if generator is not None:
         attrs["generator"] = generator
     return attrs, arrays, group_attrs
@@ -243,17 +246,17 @@ def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
 
     With req.shard = (K, N), write shard files instead (KIND.shard-K-of-N.h5, see io/shards.py):
     the rows of shard K's contiguous range of work units, for `merge_shards` (merge.py) to join.
+    The files of one request are staged and committed together (io/commit.py): the folder holds the
+    previous request's files until every new one is written and verified, and the new ones after.
     """
     req.check()
-    written = []
-    for kind in req.kinds:
-        if req.shard is not None:
-            written.append(generate_shard(req, kind, progress_factory))
-            continue
-        path = Path(req.out) / f"{kind}.h5"
-        attrs, arrays, group_attrs = build_kind(req, kind, progress_factory)
-        written.append(write_dataset(path, attrs, arrays, group_attrs))
-    return written
+    if req.shard is not None:
+        return [generate_shard(req, kind, progress_factory) for kind in req.kinds]
+    with dataset_transaction(req.out) as stage:
+        for kind in req.kinds:
+            attrs, arrays, group_attrs = build_kind(req, kind, progress_factory)
+            write_dataset(stage / f"{kind}.h5", attrs, arrays, group_attrs)
+    return [Path(req.out) / f"{kind}.h5" for kind in req.kinds]
 
 
 def generate_shard(req: GenerateRequest, kind: str, progress_factory=None) -> Path:

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_data.generate import GenerateRequest, assemble_kind, plan_kind
+from ndiv_data.generate import GenerateRequest, assemble_kind, check_writable_folder, plan_kind
+from ndiv_data.io.commit import dataset_transaction
 from ndiv_data.io.shards import ROW_NAMES, check_complete, find_shards, read_shard
 from ndiv_data.io.writer import write_dataset
 
@@ -36,15 +37,19 @@ def merge_shards(inputs, out) -> list[Path]:
     if absent:
         raise NdivError(f"no {' or '.join(absent)} shards among the inputs "
                         f"(the request writes {' and '.join(expected)})")
-    req = GenerateRequest(out=Path(out), **request)
-    written = []
-    for kind in expected:
-        shards = check_complete(kind, by_kind[kind])
-        rows = {name: np.concatenate([s["rows"][name] for s in shards]) for name in ROW_NAMES}
-        plan = plan_kind(req, kind)
-        if len(plan.units) != shards[0]["num_units"]:
-            raise NdivError(f"{kind}: this ndiv plans {len(plan.units)} work units, "
-                            f"the shards {shards[0]['num_units']}: merge with the ndiv that made them")
-        attrs, arrays, group_attrs = assemble_kind(req, plan, rows, generator=shards[0]["generator"])
-        written.append(write_dataset(Path(out) / f"{kind}.h5", attrs, arrays, group_attrs))
-    return written
+    try:
+        req = GenerateRequest(out=Path(out), **request)
+    except TypeError:
+        raise NdivError(f"the shards' request is not one this ndiv can read ({sorted(request)})") from None
+    check_writable_folder(Path(out))
+    with dataset_transaction(out) as stage:  # the merged files replace the folder's together
+        for kind in expected:
+            shards = check_complete(kind, by_kind[kind])
+            rows = {name: np.concatenate([s["rows"][name] for s in shards]) for name in ROW_NAMES}
+            plan = plan_kind(req, kind)
+            if len(plan.units) != shards[0]["num_units"]:
+                raise NdivError(f"{kind}: this ndiv plans {len(plan.units)} work units, "
+                                f"the shards {shards[0]['num_units']}: merge with the ndiv that made them")
+            attrs, arrays, group_attrs = assemble_kind(req, plan, rows, generator=shards[0]["generator"])
+            write_dataset(stage / f"{kind}.h5", attrs, arrays, group_attrs)
+    return [Path(out) / f"{kind}.h5" for kind in expected]

@@ -27,6 +27,8 @@ def test_hdf5_layout_agrees_with_the_library():
     assert strip(layout["dense_arrays"]) == as_spec(schema.DENSE_ARRAYS)
     assert SPEC["properties"]["schema"]["const"] == schema.SCHEMA_NAME
     assert schema.SCHEMA_VERSION.startswith("1.")
+    assert tuple(layout["optional_root_attributes"]) == schema.OPTIONAL_ATTRS
+    assert SPEC["title"] == f"ndiv dataset {schema.SCHEMA_VERSION}"
 
 
 def test_constraint_families_are_all_specified():

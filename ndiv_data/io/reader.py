@@ -32,6 +32,7 @@ class DatasetInfo:
     sim_params: dict
     generator: dict
     has_constraint: bool
+    request: str | None = None  # the generate request's id (schema 1.1.0; None in older files)
 
     @property
     def action_dim(self) -> int:
@@ -126,6 +127,7 @@ def read_info(f: h5py.File, path) -> DatasetInfo:
         sim_params=decoded["sim_params"],
         generator=decoded["generator"],
         has_constraint=schema.CONSTRAINT_GROUP in f,
+        request=None if a.get("request") is None else str(a["request"]),
     )
 
 

@@ -6,7 +6,7 @@ two in agreement.
 from __future__ import annotations
 
 SCHEMA_NAME = "ndiv.dataset"
-SCHEMA_VERSION = "1.0.0"
+SCHEMA_VERSION = "1.1.0"
 KINDS = ("sparse", "dense")
 
 # Root attributes every file carries. JSON-encoded ones hold lists/objects as UTF-8 JSON text,
@@ -19,7 +19,9 @@ REQUIRED_ATTRS = (
 JSON_ATTRS = ("action_names", "action_units", "state_layout", "sim_params", "generator")
 # Root attributes a file may carry; files written before them still validate.
 # `state_set` (dense files): which states the file holds, one of STATE_SETS.
-OPTIONAL_ATTRS = ("state_set",)
+# `request` (1.1.0): the id of the generate request the file belongs to (io/pairing.py); the files of
+# one folder that share it were generated together.
+OPTIONAL_ATTRS = ("state_set", "request")
 STATE_SETS = ("held_out", "seen", "fixed")  # ids M..M+T-1 / sparse ids 0..K-1 / a fixed-state task's one state
 SEEN_FILE = "dense_seen"  # OUT/dense_seen.h5: the dense file of the first K training states
 

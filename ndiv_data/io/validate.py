@@ -92,11 +92,45 @@ def _check_values(f: h5py.File, path: Path, info: DatasetInfo, dsets: dict) -> N
     span = info.action_high - info.action_low
     if action.size and (np.any(action < info.action_low - 1e-6 * span) or np.any(action > info.action_high + 1e-6 * span)):
         raise DatasetError(f"{path}: some actions lie outside [action_low, action_high]")
+    if info.kind == "dense":
+        _check_constraint(f, path, info, index, values["constraint/component"])
     if info.kind == "sparse":
         train, val = values["splits/train"], values["splits/val"]
         rows = np.concatenate([train, val])
         if rows.size != info.num_samples or not np.array_equal(np.sort(rows), np.arange(info.num_samples)):
             raise DatasetError(f"{path}: splits/train and splits/val must partition the rows")
+
+
+def _check_constraint(f: h5py.File, path: Path, info: DatasetInfo, index: np.ndarray, component: np.ndarray) -> None:
+    """The hidden constraint: a known family, its parameters per state, and every row's component in range."""
+    from ndiv_data.constraints import FAMILIES, region_from_group
+
+    group = f[schema.CONSTRAINT_GROUP]
+    family = group.attrs.get("family")
+    family = family.decode() if isinstance(family, bytes) else family
+    if family not in FAMILIES:
+        raise DatasetError(f"{path}: unknown constraint family {family!r} (known: {', '.join(FAMILIES)})")
+    counts = np.asarray(group.attrs.get("num_components", []))
+    if counts.shape != (info.num_states,) or not np.issubdtype(counts.dtype, np.integer) or np.any(counts < 1):
+        raise DatasetError(f"{path}: constraint num_components must hold one positive count per state")
+    params = group.get("params")
+    fields = sorted(k for k in FAMILIES[family].__dataclass_fields__ if k != "family")
+    if not isinstance(params, h5py.Group) or sorted(params) != fields:
+        found = sorted(params) if isinstance(params, h5py.Group) else "none"
+        raise DatasetError(f"{path}: constraint/params must hold {', '.join(fields)} for family {family} (found {found})")
+    for name in fields:
+        if not isinstance(params[name], h5py.Dataset) or params[name].shape[:1] != (info.num_states,):
+            raise DatasetError(f"{path}: constraint/params/{name} must have one entry per state ({info.num_states})")
+    for row in range(info.num_states):
+        try:
+            region = region_from_group(group, row)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise DatasetError(f"{path}: the constraint of state row {row} is malformed ({exc})") from None
+        if region.num_components != counts[row]:
+            raise DatasetError(f"{path}: state row {row} has {region.num_components} constraint cells, "
+                               f"num_components says {counts[row]}")
+    if component.size and (component.min() < 0 or np.any(component >= counts[index])):
+        raise DatasetError(f"{path}: constraint/component holds a component outside 0..num_components-1 of its state")
 
 
 def _all_datasets(f: h5py.File) -> list:
