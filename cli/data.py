@@ -92,13 +92,10 @@ def info(path: Path = typer.Argument(..., help="A sparse.h5 or dense.h5 file."))
 def validate(path: Path = typer.Argument(..., help="A sparse.h5 or dense.h5 file.")) -> None:
     """Check schema, shapes, dtypes and checksums: exit 0 when valid, 1 with the reason when not."""
     from ndiv_data.errors import DatasetError
-    from ndiv_data.io.validate import validate as check
-
-    from ndiv_data.io.card import verify_card
+    from ndiv_data.io.verify import verify
 
     try:
-        info = check(path)
-        carded = verify_card(path)
+        info, carded = verify(path)
     except DatasetError as exc:
         print(f"invalid: {exc}", file=sys.stderr)
         raise typer.Exit(1)

@@ -5,6 +5,7 @@ import numpy as np
 
 from ndiv_data import render
 from ndiv_data.io.reader import NdivDataset
+from ndiv_data.io.verify import verify
 
 PANEL = 256
 ARROWS_PER_STATE = 60
@@ -28,6 +29,7 @@ def action_panels(normalized: np.ndarray, colors: np.ndarray, names) -> list[np.
 def write_preview(path, out, max_states: int = 4) -> None:
     from ndiv_data.tasks import get_task
 
+    verify(path)  # what is drawn is what `validate` accepts
     with NdivDataset(path) as ds:
         info = ds.info
         task = get_task(info.task, **_task_overrides(info))

@@ -7,9 +7,12 @@ import h5py
 import numpy as np
 
 from ndiv_data.io.reader import NdivDataset
+from ndiv_data.io.verify import verify
 
 
 def summary_lines(path) -> list[str]:
+    """The summary of a file that `validate` accepts (a corrupt file is one DatasetError line)."""
+    verify(path)
     with NdivDataset(path) as ds:
         info = ds.info
         lines = [

@@ -3,8 +3,9 @@
 Every file that `generate` (or `merge`) writes carries the root attribute `request`: the sha256 of the
 canonical JSON of the options that fix its content (GenerateRequest.content_key without `dense`,
 which says whether a dense file is written, not what any file holds). Two files with one id come from
-one request. A pair with different ids, or (files older than the attribute) a different task, seed,
-image size, action box or task parameters, is refused with what differs.
+one request. A pair with different ids, or a different task, seed, image size, schema version (one
+generate run writes one), action box, state layout or task parameters, is refused with what differs;
+for files older than the attribute these are the whole check.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def request_id(content: dict) -> str:
 def differences(a: DatasetInfo, b: DatasetInfo) -> list[str]:
     """What differs between the generation of two files (empty when they come from one request)."""
     found = []
-    for name in ("task", "seed", "image_size"):
+    for name in ("task", "seed", "image_size", "schema_version"):
         if getattr(a, name) != getattr(b, name):
             found.append(f"{name} {getattr(a, name)} vs {getattr(b, name)}")
     if a.action_low.shape != b.action_low.shape or not (

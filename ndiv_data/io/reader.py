@@ -10,6 +10,7 @@ import numpy as np
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
+from ndiv_data.io.commit import settle
 
 
 @dataclass(frozen=True)
@@ -50,14 +51,7 @@ def _decode(value):
 def open_h5(path) -> h5py.File:
     """h5py.File for reading, with the header checks of the spec; one-line DatasetError otherwise."""
     path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"no such file: {path}")
-    if path.is_dir():
-        raise DatasetError(f"{path} is a folder, not a dataset file")
-    with open(path, "rb") as handle:
-        head = handle.read(8)
-    if head != schema.HDF5_SIGNATURE:
-        raise DatasetError(f"{path} is not an ndiv dataset (not an HDF5 file)")
+    check_signature(path)
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
@@ -71,6 +65,19 @@ def open_h5(path) -> h5py.File:
         f.close()
         raise
     return f
+
+
+def check_signature(path: Path) -> None:
+    """The file exists and starts as HDF5 does (a commit a killed writer left half done is completed first)."""
+    settle(path.parent)
+    if not path.exists():
+        raise DatasetError(f"no such file: {path}")
+    if path.is_dir():
+        raise DatasetError(f"{path} is a folder, not a dataset file")
+    with open(path, "rb") as handle:
+        head = handle.read(8)
+    if head != schema.HDF5_SIGNATURE:
+        raise DatasetError(f"{path} is not an ndiv dataset (not an HDF5 file)")
 
 
 def corrupt(path, exc: BaseException) -> DatasetError:

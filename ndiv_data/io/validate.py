@@ -14,7 +14,7 @@ import numpy as np
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
 from ndiv_data.io.checksums import array_sha256, file_sha256, sidecar_path
-from ndiv_data.io.reader import DatasetInfo, corrupt, open_h5, read_info
+from ndiv_data.io.reader import DatasetInfo, check_signature, corrupt, open_h5, read_info
 
 
 def _check_array(f: h5py.File, path: Path, name: str, dtype: str, rank: int) -> h5py.Dataset:
@@ -147,13 +147,25 @@ def verify_sidecar(path: Path) -> None:
         body = json.loads(side.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise DatasetError(f"{path}: its sidecar {side.name} is not valid JSON") from None
+    if not isinstance(body, dict):
+        raise DatasetError(f"{path}: its sidecar {side.name} is not a JSON object")
+    size = path.stat().st_size
+    if body.get("size_bytes") not in (None, size):
+        raise DatasetError(f"{path} is corrupt or truncated: {size} bytes, {side.name} says {body.get('size_bytes')}")
     if body.get("sha256") != file_sha256(path):
         raise DatasetError(f"{path} is corrupt or was changed: its sha256 differs from {side.name}")
 
 
 def validate(path, check_sidecar: bool = True, deep: bool = True) -> DatasetInfo:
-    """Validate the file at `path`; return its DatasetInfo, or raise one-line DatasetError."""
+    """Validate the file at `path`; return its DatasetInfo, or raise one-line DatasetError.
+
+    With `check_sidecar`, the whole-file sha256 is compared first, before HDF5 parses a byte: a
+    corrupted file can crash the HDF5 library (a segfault on damaged metadata), a checksum cannot.
+    """
     path = Path(path)
+    check_signature(path)
+    if check_sidecar:
+        verify_sidecar(path)
     with open_h5(path) as f:
         try:
             info = read_info(f, path)
@@ -162,6 +174,4 @@ def validate(path, check_sidecar: bool = True, deep: bool = True) -> DatasetInfo
                 _check_values(f, path, info, dsets)
         except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
             raise corrupt(path, exc) from None
-    if check_sidecar:
-        verify_sidecar(path)
     return info

@@ -9,6 +9,7 @@ a seen-states file (dense_seen.h5, training states; specs/evaluation.md, section
 """
 from __future__ import annotations
 
+import io
 import json
 import time
 from pathlib import Path
@@ -17,10 +18,10 @@ from typing import Protocol
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_data.io.atomic import atomic_write, write_text_atomic
+from ndiv_data.io.atomic import write_bytes_atomic, write_text_atomic
 from ndiv_train.evaluation import scoring
-from ndiv_train.evaluation.references import (REFERENCES, TrainSamples, check_seen_sparse, load_train,
-                                              reference_samples)
+from ndiv_train.evaluation.references import (REFERENCES, TrainSamples, check_generated_together,
+                                              check_seen_sparse, load_train, reference_samples)
 from ndiv_train.evaluation.truth import StateTruth, Truth, load_truth
 
 EVAL_SCHEMA = "ndiv.eval"
@@ -83,8 +84,9 @@ def write_eval(out: Path, result: dict, samples: dict) -> Path:
     newer than the samples it describes."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_write(samples_path(out)) as tmp, open(tmp, "wb") as handle:  # a handle: savez adds no suffix
-        np.savez_compressed(handle, **{k: np.asarray(v) for k, v in samples.items()})
+    buffer = io.BytesIO()  # built in memory: its size is checked against the free space before writing
+    np.savez_compressed(buffer, **{k: np.asarray(v) for k, v in samples.items()})
+    write_bytes_atomic(samples_path(out), buffer.getvalue())
     write_text_atomic(out, json.dumps(result, indent=1, sort_keys=True))
     return out
 
@@ -131,9 +133,11 @@ def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, prog
     sparse = sparse or run_sparse
     if sparse is None:
         raise NdivError(f"{run_dir} does not say which sparse file it was trained on: pass --sparse")
+    if run_sparse is not None and Path(run_sparse).resolve() != Path(sparse).resolve():
+        check_generated_together(run_sparse, truth)  # the run's own training file, too, must match
+        if truth.seen:
+            check_seen_sparse(run_sparse, truth)  # the states must be the ones the run was trained on
     train = load_train(sparse, truth)
-    if truth.seen and run_sparse is not None and Path(run_sparse).resolve() != Path(sparse).resolve():
-        check_seen_sparse(run_sparse, truth)  # the states must be the ones the run was trained on
     total = len(truth.states) * (len(samplers) + len(REFERENCES))
     progress = progress_factory(total) if progress_factory else None
     meta = {"method": method, "run": str(run_dir), "sparse": str(sparse)}

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ndiv_data.errors import DatasetError
+from ndiv_data.io.pairing import check_pair
 from ndiv_data.io.reader import NdivDataset
+from ndiv_data.io.verify import verified_info
 from ndiv_train.evaluation.truth import StateTruth, Truth
 
 REFERENCES = ("oracle", "train", "gaussian", "uniform")
@@ -62,6 +64,8 @@ def seen_samples(ds: NdivDataset, train: np.ndarray, truth: Truth) -> dict:
 
 
 def load_train(sparse_path, truth: Truth) -> TrainSamples:
+    """The train references from a verified sparse file generated with the dense file (io/pairing.py)."""
+    check_generated_together(sparse_path, truth)
     with NdivDataset(sparse_path) as ds:
         if ds.info.kind != "sparse":
             raise DatasetError(f"{sparse_path} is a {ds.info.kind} file; the train references need the sparse file")
@@ -77,6 +81,14 @@ def load_train(sparse_path, truth: Truth) -> TrainSamples:
             return TrainSamples(actions, next_states)
         check_seen_source(ds, truth)
         return TrainSamples(actions, next_states, seen_samples(ds, train, truth))
+
+
+def check_generated_together(sparse_path, truth: Truth) -> None:
+    """Verify the sparse file and refuse a dense file of another request (seed, task parameters, ...)."""
+    info = verified_info(sparse_path)
+    if info.kind != "sparse":
+        raise DatasetError(f"{sparse_path} is a {info.kind} file; the train references need the sparse file")
+    check_pair(info, truth.info, "the sparse file")
 
 
 def check_seen_sparse(sparse_path, truth: Truth) -> None:

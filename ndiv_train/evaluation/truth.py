@@ -13,6 +13,7 @@ import numpy as np
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
 from ndiv_data.io.reader import NdivDataset
+from ndiv_data.io.verify import verified_info
 
 MAX_JSD_FEATURES = 4  # next states with more components are projected on the truth's leading axes
 BOX_MARGIN = 0.1  # the next-state JSD grid extends 10 % of the truth's range on each side
@@ -78,6 +79,7 @@ class Truth:
     seed: int = 0  # the generation seed of the dense file
     state_ids: tuple[int, ...] = ()  # the task's id of each test state (states/id)
     state_set: str | None = None  # the file's `state_set` (None: written before the attribute)
+    info: object = None  # the dense file's DatasetInfo (its generation, for the pairing check)
 
     @property
     def seen(self) -> bool:
@@ -92,7 +94,11 @@ class Truth:
 
 
 def load_truth(dense_path, n: int | None = None, max_states: int | None = None) -> Truth:
-    """Split each state's dense rows into the truth and oracle halves of n rows (default: half)."""
+    """Split each state's dense rows into the truth and oracle halves of n rows (default: half).
+
+    The file is verified as `ndiv-data validate` does first (sidecar and whole-file sha256 included).
+    """
+    verified_info(dense_path)
     with NdivDataset(dense_path) as ds:
         if ds.info.kind != "dense" or not ds.info.has_constraint:
             raise DatasetError(f"{dense_path} is a {ds.info.kind} file; evaluation needs a dense file (with the hidden constraint)")
@@ -119,6 +125,6 @@ def load_truth(dense_path, n: int | None = None, max_states: int | None = None) 
             ))
         ids = tuple(int(i) for i in ds.array("states/id")[list(rows)])
         return Truth(str(dense_path), ds.info.task, ds.info.action_low, ds.info.action_high,
-                     ds.info.sim_params, n, out, ds.info.seed, ids, schema.state_set(ds.file.attrs))
+                     ds.info.sim_params, n, out, ds.info.seed, ids, schema.state_set(ds.file.attrs), ds.info)
 
 

@@ -3,7 +3,8 @@
 The file follows specs/dataset.md's conventions: row-aligned arrays (`action` in physical units,
 `state_index` into this file's `states/*`, `next_state` predicted through F, `latent`, and with
 --images `next_image`), a copy of the states table, JSON root attributes, a sha256 per array, and an
-atomic write. Its `schema` is `ndiv.samples` (not a dataset: no splits, no constraint).
+atomic write (built in memory, then written as bytes: io/h5write.py). Its `schema` is `ndiv.samples`
+(not a dataset: no splits, no constraint).
 """
 from __future__ import annotations
 
@@ -15,8 +16,9 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
-from ndiv_data.io.atomic import atomic_write
 from ndiv_data.io.checksums import array_sha256
+from ndiv_data.io.h5write import write_h5
+from ndiv_data.io.verify import verified_info
 from ndiv_train.sample import load_run
 
 SAMPLES_SCHEMA = "ndiv.samples"
@@ -45,10 +47,10 @@ def sample_to_file(run_dir, out, n: int, data=None, states: str | None = None, s
     run = load_run(run_dir, device=device)
     source = Path(data) if data else run.data_path
     rows = parse_rows(states)
+    found = verified_info(source)  # what `ndiv-data validate` accepts, sidecar included
+    if found.state_layout != run.info.state_layout or found.task != run.info.task:
+        raise NdivError(f"{source} is a {found.task} file with another state layout than this {run.info.task} run")
     s, img, ids = run.load_states(source, rows)
-    with h5py.File(source, "r") as f:
-        if json.loads(f.attrs["state_layout"]) != run.info.state_layout or f.attrs["task"] != run.info.task:
-            raise NdivError(f"{source} is a {f.attrs['task']} file with another state layout than this {run.info.task} run")
     rng = np.random.default_rng(seed)
     z = run.draw_latents(len(s), n, rng)
     actions = run.sample_actions(s, img, n, z=z)
@@ -82,12 +84,12 @@ def write_samples(path: Path, attrs: dict, arrays: dict) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise NdivError(f"cannot create folder {path.parent}: {exc.strerror}") from None
-    try:
-        with atomic_write(path) as tmp, h5py.File(tmp, "w") as f:
-            f.attrs.update(attrs)
-            for name, array in arrays.items():
-                dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
-                dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
-    except OSError as exc:
-        raise NdivError(f"cannot write {path}: {exc}") from None
+
+    def fill(f: h5py.File) -> None:
+        f.attrs.update(attrs)
+        for name, array in arrays.items():
+            dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
+            dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
+
+    write_h5(path, fill)  # built in memory, then written atomically: a full disk is one line (io/h5write.py)
     return path

@@ -1,6 +1,7 @@
 """The training data of one sparse.h5, in memory as tensors, read through ndiv_data's reader.
 
-A dense file is refused (it is the evaluation ground truth); so is any file the validator rejects.
+A dense file is refused (it is the evaluation ground truth); so is any file `ndiv-data validate`
+rejects: the full check runs first, sidecar and whole-file sha256 included (ndiv_data/io/verify.py).
 Actions are normalised to [-1, 1] with the file's action_low/high; low-dimensional states are
 standardised with the training states' mean and std (kept in every checkpoint).
 """
@@ -14,7 +15,7 @@ import torch
 
 from ndiv_data.errors import DatasetError, NdivError
 from ndiv_data.io.reader import DatasetInfo, NdivDataset
-from ndiv_data.io.validate import validate
+from ndiv_data.io.verify import verified_info
 
 DEFAULT_DATA_ROOT = Path("data")
 
@@ -55,12 +56,12 @@ class Standardizer:
 
 
 def open_training_file(path) -> DatasetInfo:
-    """Validate `path` as training data: an ndiv sparse file (dense files are for evaluation only)."""
+    """Verify `path` as training data: a valid ndiv sparse file (dense files are for evaluation only)."""
     path = Path(path)
     if path.is_dir():
         hint = f" (did you mean --data {path / 'sparse.h5'}?)" if (path / "sparse.h5").exists() else ""
         raise DatasetError(f"{path} is a folder, not a dataset file{hint}")
-    info = validate(path, check_sidecar=False)
+    info = verified_info(path)
     if info.kind != "sparse":
         raise DatasetError(f"{path} is a {info.kind} evaluation file, not training data: train on the sparse.h5 beside it")
     return info
