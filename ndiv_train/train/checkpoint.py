@@ -6,13 +6,14 @@ with torch.load(weights_only=True): plain tensors, numbers, strings, lists and d
 """
 from __future__ import annotations
 
+import io
 import re
 from pathlib import Path
 
 import torch
 
 from ndiv_data.errors import NdivError
-from ndiv_data.io.atomic import atomic_write
+from ndiv_data.io.atomic import write_bytes_atomic
 
 PATTERN = re.compile(r"step_(\d+)\.pt$")
 
@@ -37,8 +38,9 @@ def save_checkpoint(run_dir: Path, step: int, payload: dict, keep: int) -> Path:
     folder = checkpoint_dir(run_dir)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"step_{step:07d}.pt"
-    with atomic_write(path) as tmp:  # a reader (or a crash) never sees half a checkpoint
-        torch.save(payload | {"step": step}, tmp)
+    buffer = io.BytesIO()  # serialised first: a full disk is then one error line, not a torch traceback
+    torch.save(payload | {"step": step}, buffer)
+    write_bytes_atomic(path, buffer.getvalue())  # a reader (or a crash) never sees half a checkpoint
     for old in list_checkpoints(run_dir)[:-keep]:
         old.unlink(missing_ok=True)
     return path

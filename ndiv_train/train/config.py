@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from ndiv_data.io.atomic import write_text_atomic
 METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
 LR_DECAYS = ("none", "linear")
+MAX_INT = 2**31 - 1  # every int field (steps, sizes, seed) fits the 32-bit counters and seeds it feeds
 
 
 @dataclass
@@ -121,17 +123,32 @@ class TrainConfig:
 FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 
 
+def _parse(name: str, text: str, kind: type, source: str):
+    """A --set value (text) as the field's type: ints are digits, bools true/false, floats any float."""
+    text = text.strip()
+    try:
+        if kind is bool:
+            return {"true": True, "false": False}[text.lower()]
+        return kind(text)  # int("20.7") and int("true") fail, as the config file refuses 20.7 and true
+    except (KeyError, ValueError):
+        raise NdivError(f"{source}: {name} must be a {_NAMES[kind]}, got {text!r}") from None
+
+
+_NAMES = {bool: "bool (true or false)", int: "int", float: "float", str: "str"}
+
+
 def _coerce(name: str, value, source: str):
     kind = type(getattr(TrainConfig, name))
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
     if isinstance(value, str) and kind is not str:
-        try:
-            return kind(json.loads(value)) if kind is not bool else value.lower() in ("1", "true", "yes")
-        except (json.JSONDecodeError, ValueError, TypeError):
-            pass
+        value = _parse(name, value, kind, source)
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
     if type(value) is not kind:
-        raise NdivError(f"{source}: {name} must be a {kind.__name__}, got {value!r}")
+        raise NdivError(f"{source}: {name} must be a {_NAMES[kind]}, got {value!r}")
+    if kind is float and not math.isfinite(value):
+        raise NdivError(f"{source}: {name} must be a finite number, got {value!r}")
+    if kind is int and abs(value) > MAX_INT:
+        raise NdivError(f"{source}: {name} is too large ({value}; at most {MAX_INT})")
     return value
 
 

@@ -17,7 +17,7 @@ from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, rest
 from ndiv_train.train.data import TrainingData
 from ndiv_train.models import Sizes, build_models, update_ema
 from ndiv_train.train.runlog import CsvLog, format_losses, progress_bar
-from ndiv_train.train.runs import RunPlan, write_run_files
+from ndiv_train.train.runs import RunPlan, run_folder, write_run_files
 from ndiv_train.train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
 
 
@@ -143,9 +143,10 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
         finally:
             ddp.shutdown()
     ddp.rank_device(plan.cfg.device, 0)  # a missing GPU is a clear error here, not in a child process
-    write_run_files(plan)
-    if nproc == 1:
-        return train_loop(plan, ddp.Context(0, 1, ddp.rank_device(plan.cfg.device, 0)), progress)
-    t0 = time.perf_counter()
-    ddp.spawn(_worker, nproc, (plan, progress))
-    return FitResult(plan.run_dir, plan.cfg.total_steps, time.perf_counter() - t0, {}, latest_checkpoint(plan.run_dir))
+    with run_folder(plan):  # locked; a new run that fails before its first checkpoint leaves no folder
+        if nproc == 1:
+            return train_loop(plan, ddp.Context(0, 1, ddp.rank_device(plan.cfg.device, 0)), progress)
+        t0 = time.perf_counter()
+        ddp.spawn(_worker, nproc, (plan, progress))
+        return FitResult(plan.run_dir, plan.cfg.total_steps, time.perf_counter() - t0, {},
+                         latest_checkpoint(plan.run_dir))

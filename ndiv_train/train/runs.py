@@ -1,21 +1,25 @@
 """Where a run's data comes from and where it goes: default folders, new runs, resumed runs.
 
 A run folder holds config.json (the full TrainConfig), run.json (data file, task, versions),
-metrics.csv and checkpoints/. A new run never overwrites an existing one; --resume continues it.
+metrics.csv and checkpoints/. A new run never overwrites a run with a checkpoint; --resume continues
+it. A folder without any checkpoint (a run that failed or was stopped before its first) is reused.
 """
 from __future__ import annotations
 
 import json
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import torch
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io.reader import DatasetInfo
 from ndiv_data.io.atomic import write_text_atomic
-from ndiv_train.train.checkpoint import latest_checkpoint
+from ndiv_data.io.locks import hold_lock
+from ndiv_train.train.checkpoint import checkpoint_dir, latest_checkpoint
 from ndiv_train.train.config import TrainConfig, apply_overrides, config_from_dict, save_config
 from ndiv_train.train.data import find_default_data, open_training_file
 
@@ -44,11 +48,27 @@ def default_run_dir(task: str, method: str, seed: int, root: Path = DEFAULT_RUNS
     return candidate
 
 
+def read_json_object(path: Path, what: str, required=()) -> dict:
+    """A JSON object from a run folder's file; one NdivError line when it is unreadable or incomplete."""
+    try:
+        body = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise NdivError(f"{path} is not a readable {what} ({str(exc).splitlines()[0]})") from None
+    missing = [k for k in required if not isinstance(body, dict) or k not in body]
+    if not isinstance(body, dict) or missing:
+        raise NdivError(f"{path} is not a valid {what} (" + (f"no {', '.join(missing)}" if isinstance(body, dict)
+                                                             else "not a JSON object") + ")")
+    return body
+
+
 def read_run_json(run_dir: Path) -> dict:
     path = Path(run_dir) / "run.json"
     if not path.is_file():
         raise NdivError(f"{run_dir} is not a training run (it has no run.json)")
-    return json.loads(path.read_text())
+    body = read_json_object(path, "run.json", ("data", "task", "method"))
+    if not isinstance(body["data"], str):
+        raise NdivError(f"{path} is not a valid run.json (its data is not a path)")
+    return body
 
 
 def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, source: str = "options") -> RunPlan:
@@ -58,7 +78,7 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
             raise NdivError("--resume needs --out RUN_DIR, the run to continue")
         if not (Path(out) / "config.json").is_file():
             raise NdivError(f"{out} holds no run to resume (no config.json): drop --resume to start one")
-        saved = config_from_dict(json.loads((Path(out) / "config.json").read_text()), f"{out}/config.json")
+        saved = config_from_dict(read_json_object(Path(out) / "config.json", "config.json"), f"{out}/config.json")
         changed = sorted(k for k, v in apply_overrides(saved, values, source).to_dict().items()
                          if v != getattr(saved, k))
         frozen = [k for k in changed if k not in RESUMABLE]
@@ -74,7 +94,7 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
     data_path = Path(data) if data else find_default_data()
     info = open_training_file(data_path)
     run_dir = Path(out) if out else default_run_dir(info.task, cfg.method, cfg.seed)
-    if (run_dir / "config.json").exists() or latest_checkpoint(run_dir):
+    if latest_checkpoint(run_dir):  # a folder without one holds a run that failed before it: reused
         raise NdivError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another --out")
     return RunPlan(cfg, data_path, run_dir, False, info)
 
@@ -96,3 +116,40 @@ def write_run_files(plan: RunPlan) -> None:
         "torch": torch.__version__,
     }
     write_text_atomic(plan.run_dir / "run.json", json.dumps(body, indent=2) + "\n")
+
+
+NEW_RUN_FILES = ("config.json", "run.json", "metrics.csv")
+
+
+@contextmanager
+def run_folder(plan: RunPlan) -> Iterator[None]:
+    """Hold the run folder's lock for the whole fit (a second fit or --resume of it is refused in one
+    line); a new run that ends before its first checkpoint removes what it wrote, so the same --out
+    starts afresh."""
+    created = not plan.run_dir.exists()
+    try:
+        plan.run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NdivError(f"cannot create run folder {plan.run_dir}: {exc.strerror}") from None
+    wrote = False
+    try:
+        with hold_lock(plan.run_dir, f"run folder {plan.run_dir}"):
+            if not plan.resume and latest_checkpoint(plan.run_dir):  # written since plan_run looked
+                raise NdivError(f"{plan.run_dir} already holds a run: pass --resume to continue it")
+            wrote = True
+            write_run_files(plan)
+            yield
+    except BaseException:
+        if wrote and not plan.resume and latest_checkpoint(plan.run_dir) is None:
+            _remove_new_run(plan.run_dir, created)
+        raise
+
+
+def _remove_new_run(run_dir: Path, created: bool) -> None:
+    for name in NEW_RUN_FILES:
+        (run_dir / name).unlink(missing_ok=True)
+    for folder in ([checkpoint_dir(run_dir)] + ([run_dir] if created else [])):
+        try:
+            folder.rmdir()  # only when empty: anything else in it was not ours
+        except OSError:
+            pass
