@@ -27,6 +27,12 @@ from ndiv_data.tasks import get_task
 
 MAX_IMAGE_SIZE = 128
 MIN_IMAGE_SIZE = 16
+# bounds that keep every count and seed inside the int64/int32 fields they are stored in, far above any
+# file a disk holds (10^8 rows of 16x16 images are 77 GB before compression)
+MAX_SEED = 2**63 - 1
+MAX_ROWS = 10**8
+MAX_STATES = 10**6
+MAX_WORKERS = 1024
 # the options that fix a file's content; workers, the shard and the output folder do not
 CONTENT_FIELDS = ("task", "n", "dense_n", "dense", "states", "test_states", "seed", "image_size", "device",
                   "task_overrides")
@@ -50,6 +56,7 @@ class GenerateRequest:
     seen_states: int = 0  # K > 0: also dense_seen.h5, the dense file of training states 0..K-1
 
     def check(self) -> None:
+        self.check_bounds()
         if self.n <= 0:
             raise NdivError(f"--n must be a positive number of samples, got {self.n}")
         if self.dense and self.dense_n <= 0:
@@ -67,6 +74,16 @@ class GenerateRequest:
             raise NdivError(f"--shard K/N needs 0 <= K < N, got {self.shard[0]}/{self.shard[1]}")
         self.check_seen_states()
         check_writable_folder(Path(self.out))
+
+    def check_bounds(self) -> None:
+        for name, value, bound in (("--n", self.n, MAX_ROWS), ("--dense-n", self.dense_n, MAX_ROWS),
+                                   ("--states", self.states, MAX_STATES), ("--test-states", self.test_states, MAX_STATES),
+                                   ("--seen-states", self.seen_states, MAX_STATES), ("--seed", self.seed, MAX_SEED),
+                                   ("--workers", self.workers, MAX_WORKERS)):
+            if value is not None and value > bound:
+                raise NdivError(f"{name} is too large ({value}; at most {bound})")
+        if self.dense and self.dense_n * (self.test_states or 1) > MAX_ROWS:
+            raise NdivError(f"--dense-n times --test-states is too large (at most {MAX_ROWS} rows in dense.h5)")
 
     def check_seen_states(self) -> None:
         if self.seen_states < 0:

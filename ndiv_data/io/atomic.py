@@ -72,7 +72,7 @@ def disk_full_error(exc: OSError, path: Path) -> NdivError | None:
     """The one-line error of a write that failed for lack of space, or None for other errors."""
     if exc.errno in DISK_FULL:
         return NdivError(f"cannot write {path}: {os.strerror(exc.errno)} (free some space; "
-                         "the previous file is unchanged)")
+                         "files from before are unchanged)")
     return None
 
 
@@ -84,7 +84,7 @@ def check_free_space(folder: Path, size: int, path: Path | None = None) -> None:
         return  # unknown: the write itself reports a full disk
     if free < size + SPACE_MARGIN:
         raise NdivError(f"not enough disk space for {path or folder}: it needs {size / 1e6:.1f} MB, "
-                        f"{free / 1e6:.1f} MB are free (the previous file is unchanged)")
+                        f"{free / 1e6:.1f} MB are free (files from before are unchanged)")
 
 
 def fsync_path(path: Path) -> None:

@@ -23,6 +23,8 @@ from ndiv_train.sample import load_run
 
 SAMPLES_SCHEMA = "ndiv.samples"
 SAMPLES_VERSION = "1.0.0"
+MAX_SAMPLES = 10**8  # per state: beyond it the arrays outgrow any memory
+MAX_SEED = 2**63 - 1  # stored as an int64 attribute
 
 
 def parse_rows(text: str | None) -> list[int] | None:
@@ -42,8 +44,10 @@ def parse_rows(text: str | None) -> list[int] | None:
 def sample_to_file(run_dir, out, n: int, data=None, states: str | None = None, seed: int = 0,
                    images: bool = False, device: str = "cpu") -> Path:
     """Write `n` samples per state of `data` (default: the run's training file) to `out`."""
-    if n <= 0:
-        raise NdivError(f"--n must be positive, got {n}")
+    if not 0 < n <= MAX_SAMPLES:
+        raise NdivError(f"--n must lie in [1, {MAX_SAMPLES}], got {n}")
+    if not 0 <= seed <= MAX_SEED:
+        raise NdivError(f"--seed must lie in [0, {MAX_SEED}], got {seed}")
     run = load_run(run_dir, device=device)
     source = Path(data) if data else run.data_path
     rows = parse_rows(states)
