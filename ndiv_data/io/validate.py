@@ -151,7 +151,8 @@ def verify_sidecar(path: Path) -> None:
         raise DatasetError(f"{path}: its sidecar {side.name} is not a JSON object")
     size = path.stat().st_size
     if body.get("size_bytes") not in (None, size):
-        raise DatasetError(f"{path} is corrupt or truncated: {size} bytes, {side.name} says {body.get('size_bytes')}")
+        raise DatasetError(f"{path} is corrupt or truncated, or {side.name} describes another file: "
+                           f"{size} bytes, {side.name} says {body.get('size_bytes')}")
     if body.get("sha256") != file_sha256(path):
         raise DatasetError(f"{path} is corrupt or was changed: its sha256 differs from {side.name}")
 
