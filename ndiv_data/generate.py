@@ -18,6 +18,7 @@ import numpy as np
 from ndiv_data.constraints import stack_params
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
+from ndiv_data.io.card import refresh_card
 from ndiv_data.io.commit import dataset_transaction
 from ndiv_data.io.pairing import request_id
 from ndiv_data.io.shards import shard_path, write_shard
@@ -273,6 +274,7 @@ def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
         for kind in req.kinds:
             attrs, arrays, group_attrs = build_kind(req, kind, progress_factory)
             write_dataset(stage / f"{kind}.h5", attrs, arrays, group_attrs)
+    refresh_card(req.out)  # a card lists every file's sha256: it follows the new files
     return [Path(req.out) / f"{kind}.h5" for kind in req.kinds]
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.generate import GenerateRequest, assemble_kind, check_writable_folder, plan_kind
+from ndiv_data.io.card import refresh_card
 from ndiv_data.io.commit import dataset_transaction
 from ndiv_data.io.shards import ROW_NAMES, check_complete, find_shards, read_shard
 from ndiv_data.io.writer import write_dataset
@@ -52,4 +53,5 @@ def merge_shards(inputs, out) -> list[Path]:
                                 f"the shards {shards[0]['num_units']}: merge with the ndiv that made them")
             attrs, arrays, group_attrs = assemble_kind(req, plan, rows, generator=shards[0]["generator"])
             write_dataset(stage / f"{kind}.h5", attrs, arrays, group_attrs)
+    refresh_card(out)  # a card lists every file's sha256: it follows the new files
     return [Path(out) / f"{kind}.h5" for kind in expected]

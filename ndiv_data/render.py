@@ -138,7 +138,11 @@ def enlarge(img: np.ndarray, size: int) -> np.ndarray:
 
 
 def write_png(path, rgb: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        from ndiv_data.errors import NdivError
+    """Encode in memory, then write atomically (a full disk is one error line, never a partial PNG)."""
+    from ndiv_data.errors import NdivError
+    from ndiv_data.io.atomic import write_bytes_atomic
 
-        raise NdivError(f"cannot write image {path}")
+    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise NdivError(f"cannot encode image {path}")
+    write_bytes_atomic(path, data.tobytes())

@@ -231,3 +231,34 @@ def test_every_file_records_its_request(seeds):
             assert json.loads((seeds / f"s{seed}" / f"{kind}.json").read_text())["request"] == ids[seed, kind]
     assert ids[0, "sparse"] == ids[0, "dense"] != ids[1, "sparse"] == ids[1, "dense"]
     assert len(np.unique(list(ids.values()))) == 2
+
+
+def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp_path):
+    """io/h5write.py is where datasets, shards and samples.h5 are written: the interrupt is not swallowed."""
+    import weakref
+
+    from ndiv_data.io.h5write import write_h5
+
+    class Handle:
+        pass
+
+    def cleanup(_):
+        os.kill(os.getpid(), signal.SIGINT)
+        sum(range(1000))  # the handler runs inside the callback, where Python would swallow its exception
+
+    def fill(f):
+        handle = Handle()
+        ref = weakref.ref(handle, cleanup)  # noqa: F841 (kept alive until `del handle`)
+        del handle
+        f["x"] = np.arange(10)
+
+    (tmp_path / "s.h5").write_bytes(b"before")
+    with pytest.raises(KeyboardInterrupt):
+        write_h5(tmp_path / "s.h5", fill)
+    assert (tmp_path / "s.h5").read_bytes() == b"before" and leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("option", ["--n", "--dense-n", "--seed", "--states", "--workers"])
+def test_huge_numbers_are_one_line(option, tmp_path, capsys):
+    code, err = cli(["generate", "ball", option, str(10**23), "--out", tmp_path / "o"], capsys)
+    assert code == 1 and f"{option} is too large" in err and len(err.strip().splitlines()) == 1, err

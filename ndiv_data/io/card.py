@@ -184,3 +184,8 @@ def verify_card(path) -> bool:
     if entry.get("sha256") != file_sha256(path):
         raise DatasetError(f"{path} is corrupt or was changed: its sha256 differs from {card.name}")
     return True
+
+
+def refresh_card(folder) -> Path | None:
+    """Rewrite the folder's card when it has one (its files just changed); None when it has none."""
+    return write_card(folder) if card_path(folder).exists() else None

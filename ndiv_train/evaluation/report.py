@@ -9,6 +9,7 @@ apply per table.
 from __future__ import annotations
 
 import csv
+import io
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ndiv_data.errors import NdivError
+from ndiv_data.io.atomic import write_text_atomic
 from ndiv_train.evaluation.evaluate import read_eval
 from ndiv_train.evaluation.references import REFERENCES
 from ndiv_train.evaluation.scoring import METRIC_BY_KEY, METRICS
@@ -167,15 +169,16 @@ def _sections(table: dict, evals: list[dict], heading: str, train_note: str) -> 
 
 def write_csv(path: Path, table: dict, seen_table: dict | None = None) -> None:
     """One record per (task, row, metric); the last column says which state set the table is of."""
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["task", "row", "metric", "mean", "std", "count", "state_set"])
-        for state_set, tab in (("held_out", table), (SEEN, seen_table or {})):
-            for task, rows in tab.items():
-                for row, cells in rows.items():
-                    for key, s in cells.items():
-                        writer.writerow([task, row, key, repr(s["mean"]), "" if s["std"] is None else repr(s["std"]),
-                                         s["count"], state_set])
+    handle = io.StringIO(newline="")
+    writer = csv.writer(handle)
+    writer.writerow(["task", "row", "metric", "mean", "std", "count", "state_set"])
+    for state_set, tab in (("held_out", table), (SEEN, seen_table or {})):
+        for task, rows in tab.items():
+            for row, cells in rows.items():
+                for key, s in cells.items():
+                    writer.writerow([task, row, key, repr(s["mean"]), "" if s["std"] is None else repr(s["std"]),
+                                     s["count"], state_set])
+    write_text_atomic(path, handle.getvalue())
 
 
 def _summary(table: dict) -> dict:
@@ -194,9 +197,9 @@ def write_report(paths, out, figures: bool = True) -> list[Path]:
     if seen:
         payload[SEEN] = _summary(seen_table)
     written = [out / "table1.md", out / "table1.csv", out / "table1.json"]
-    written[0].write_text(markdown(table, held, seen_table, seen))
+    write_text_atomic(written[0], markdown(table, held, seen_table, seen))
     write_csv(written[1], table, seen_table)
-    written[2].write_text(json.dumps(payload, indent=1, sort_keys=True))
+    write_text_atomic(written[2], json.dumps(payload, indent=1, sort_keys=True))
     if figures:
         from ndiv_train.evaluation.figures import write_figures
 
