@@ -113,7 +113,7 @@ def test_train_row_is_the_states_own_training_actions(rope):
 def test_a_foreign_sparse_file_is_one_line(rope, tmp_path):
     generate(GenerateRequest("rope", tmp_path, dense=False, **(SMALL | {"seed": 3})))
     truth = load_truth(rope / "one" / "dense_seen.h5")
-    with pytest.raises(DatasetError, match="not the sparse file") as caught:
+    with pytest.raises(DatasetError, match="not generated with the sparse file .*seed 3 vs 2") as caught:
         references.load_train(tmp_path / "sparse.h5", truth)
     assert "\n" not in str(caught.value)
 
@@ -204,4 +204,4 @@ def test_evaluate_run_on_seen_states_checks_the_runs_sparse_file(rope, tmp_path)
                           capture_output=True, text=True)
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 1 and len(lines) == 1 and lines[0].startswith("ndiv-train: error: "), done.stderr
-    assert "not the sparse file" in lines[0] and not (tmp_path / "bad.json").exists()
+    assert "was not generated with the sparse file" in lines[0] and not (tmp_path / "bad.json").exists()
