@@ -26,10 +26,10 @@ def run(app: typer.Typer, prog: str, argv=None) -> int:
 
     Ctrl-C and SIGTERM end in one `error: interrupted` line and exit 130 (io/signals.py).
     """
-    interrupts_as_exception()
     try:
-        # without standalone mode, click returns the code of a typer.Exit instead of raising it
-        code = app(args=argv, prog_name=prog, standalone_mode=False)
+        with interrupts_as_exception():
+            # without standalone mode, click returns the code of a typer.Exit instead of raising it
+            code = app(args=argv, prog_name=prog, standalone_mode=False)
     except typer.Exit as exc:
         return exc.exit_code
     except (Interrupted, KeyboardInterrupt, typer.Abort):

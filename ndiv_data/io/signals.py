@@ -8,7 +8,7 @@ was in place before (KeyboardInterrupt by default, `Interrupted` under the comma
 where the caller (io/atomic.py) removes its temporary file and leaves the previous file in place.
 
 `interrupts_as_exception()` makes SIGINT and SIGTERM raise `Interrupted` (the command-line programs
-install it), and `ignore_interrupts()` is the initializer of worker processes: only the parent
+run under it), and `ignore_interrupts()` is the initializer of worker processes: only the parent
 reports an interrupt, once.
 """
 from __future__ import annotations
@@ -60,11 +60,20 @@ def deferred_signals() -> Iterator[None]:
             signal.raise_signal(pending)  # the restored handler runs now: it raises (or ends the process)
 
 
-def interrupts_as_exception() -> None:
-    """SIGINT and SIGTERM raise `Interrupted` (main thread only)."""
-    if threading.current_thread() is threading.main_thread():
-        for sig in HELD:
-            signal.signal(sig, _raise_interrupt)
+@contextmanager
+def interrupts_as_exception() -> Iterator[None]:
+    """SIGINT and SIGTERM raise `Interrupted` in the block (main thread only); the handlers before come back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.getsignal(sig) for sig in HELD}
+    for sig in HELD:
+        signal.signal(sig, _raise_interrupt)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def ignore_interrupts() -> None:
