@@ -11,7 +11,7 @@ from ndiv_data.errors import Interrupted, NdivError
 from ndiv_data.io.atomic import DISK_FULL
 from ndiv_data.io.signals import interrupts_as_exception
 
-INTERRUPTED = "interrupted; no output was left half-written (complete files from before are unchanged)"
+INTERRUPTED = "interrupted; no file was left half-written"
 
 console = Console(stderr=True)
 
