@@ -12,7 +12,6 @@ import subprocess
 import sys
 
 import h5py
-import numpy as np
 import pytest
 
 from ndiv_cli.common import run as run_cli
