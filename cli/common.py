@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+from importlib import metadata
 
 import typer
 from rich.console import Console
@@ -12,9 +13,33 @@ from ndiv_data.errors import NdivError
 console = Console(stderr=True)
 
 
-def new_app(help_text: str) -> typer.Typer:
-    return typer.Typer(help=help_text, no_args_is_help=True, add_completion=False,
-                       pretty_exceptions_enable=False, rich_markup_mode=None)
+def new_app(help_text: str, prog: str) -> typer.Typer:
+    """A typer app with the conventions users reach for first: -h as --help on every command, --version,
+    and shell completion (--install-completion / --show-completion)."""
+    app = typer.Typer(help=help_text, no_args_is_help=True, add_completion=True, pretty_exceptions_enable=False,
+                      rich_markup_mode=None, context_settings={"help_option_names": ["-h", "--help"]})
+
+    def show_version(value: bool) -> None:
+        if value:
+            print(f"{prog} {version()}")
+            raise typer.Exit()
+
+    @app.callback()
+    def options(_version: bool = typer.Option(False, "--version", is_eager=True, callback=show_version,
+                                              help="Print the version and exit.")) -> None:
+        pass
+
+    return app
+
+
+def version() -> str:
+    """The installed distribution's version (the package's own when run from a source tree)."""
+    try:
+        return metadata.version("ndiv")
+    except metadata.PackageNotFoundError:
+        from ndiv_data import __version__
+
+        return __version__
 
 
 def run(app: typer.Typer, prog: str, argv=None) -> int:

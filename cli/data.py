@@ -9,7 +9,7 @@ import typer
 
 from ndiv_cli.common import console, new_app, progress_bar, run
 
-app = new_app("Simulate manipulation tasks and write, inspect, validate and preview ndiv datasets.")
+app = new_app("Simulate manipulation tasks and write, inspect, validate and preview ndiv datasets.", "ndiv-data")
 
 
 @app.command("generate")

@@ -10,7 +10,7 @@ import typer
 
 from ndiv_cli.common import console, new_app, run
 
-app = new_app("Train ndiv models on a sparse.h5 dataset and sample actions from trained runs.")
+app = new_app("Train ndiv models on a sparse.h5 dataset and sample actions from trained runs.", "ndiv-train")
 
 
 @app.command("fit")
@@ -18,7 +18,9 @@ def fit_command(
     data: Optional[Path] = typer.Option(None, help="Training file (default: the one data/*/sparse.h5)."),
     method: Optional[str] = typer.Option(None, help="ndiv | gan | vae | msgan (default: ndiv, or the config file's)."),
     out: Optional[Path] = typer.Option(None, help="Run folder (default: runs/TASK-METHOD-sSEED)."),
-    config: Optional[Path] = typer.Option(None, help="A .json or .toml file of config fields."),
+    preset: Optional[str] = typer.Option(None, help="TASK/ROW, ROW or none (default: the training file's task "
+                                                    "and the method's row, when one ships: ndiv_train/presets/)."),
+    config: Optional[Path] = typer.Option(None, help="A .json or .toml file of config fields (over the preset)."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation, batches and latents."),
     steps: Optional[int] = typer.Option(None, help="Stage-2 steps (generative model and dynamics)."),
     ae_steps: Optional[int] = typer.Option(None, help="Stage-1 steps (state autoencoder)."),
@@ -28,17 +30,23 @@ def fit_command(
     nproc: int = typer.Option(1, help="Local DDP processes (gloo on cpu, nccl on cuda)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
-    """Train a run; checkpoints, config.json and metrics.csv go to the run folder."""
+    """Train a run; checkpoints, config.json, metrics.csv and TensorBoard events go to the run folder.
+
+    A new run starts from the preset of its task and method (the measured settings of docs/results.md);
+    --config, the options and --set override its fields, --preset none starts from the defaults.
+    """
     from ndiv_train.train.config import load_config_file, parse_assignments
     from ndiv_train.train.fit import fit
-    from ndiv_train.train.runs import plan_run
+    from ndiv_train.train.runs import plan_run, preset_line
 
     values = load_config_file(config) if config else {}
     options = {"method": method, "seed": seed, "steps": steps, "ae_steps": ae_steps, "device": device}
     values |= {k: v for k, v in options.items() if v is not None} | parse_assignments(set_)
-    plan = plan_run(data, out, resume, values, source=str(config) if config else "options")
+    plan = plan_run(data, out, resume, values, source=str(config) if config else "options", preset=preset)
     talk = os.environ.get("RANK", "0") == "0"  # under torchrun only rank 0 speaks
     if talk:
+        if not resume:
+            console.print(preset_line(plan))
         console.print(f"{'resuming' if resume else 'training'} {plan.cfg.method} on {plan.data_path} -> {plan.run_dir}")
     result = fit(plan, nproc=nproc, progress=not quiet)
     if not talk:

@@ -31,7 +31,8 @@ HERE = Path(__file__).resolve().parent
 # Extra rows beyond the seed: a name usable in --methods -> (the trainer's method, its config overrides).
 VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/training.md)
 # The full run trains each row with its preset, ndiv_train/presets/TASK/ROW.toml, where one exists (the
-# measured settings, each file saying why); the quick run uses the trainer's defaults with short fits.
+# measured settings, each file saying why), as `ndiv-train fit` does by default; the quick run names
+# --preset none: the trainer's defaults with short fits.
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True}
 QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
@@ -108,13 +109,14 @@ def threads_env(threads: int) -> dict:
 
 def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: dict, threads: int) -> None:
     method, overrides = VARIANTS.get(row, (row, []))
-    preset = preset_path(task, row) if cfg["presets"] else None
+    preset = (f"{task}/{row}" if preset_path(task, row) else None) if cfg["presets"] else "none"
+    resume = (run / "config.json").exists()  # finishes an interrupted run; a finished one returns at once
     argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
-            "--out", str(run), "--quiet", *(["--config", str(preset)] if preset else []), *overrides]
+            "--out", str(run), "--quiet", *(["--preset", preset] if preset and not resume else []), *overrides]
     argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # an option overrides the preset's value
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
-    if (run / "config.json").exists():
-        argv.append("--resume")  # finishes an interrupted run; a finished one returns at once
+    if resume:  # keeping the preset it started from
+        argv.append("--resume")
     log.run(f"fit {run.name}", argv, threads_env(threads))
 
 

@@ -68,6 +68,30 @@ def test_resumed_run_equals_uninterrupted(tiny, tmp_path, method):
             assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"
     strip = lambda rows: [{k: v for k, v in r.items() if k != "time_s"} for r in rows]  # noqa: E731
     assert strip(read_log(tmp_path / "full" / "metrics.csv")) == strip(read_log(tmp_path / "part" / "metrics.csv"))
+    # TensorBoard hides the resumed run's abandoned steps too (purge_step): the same scalars as uninterrupted
+    assert event_scalars(tmp_path / "full") == event_scalars(tmp_path / "part")
+
+
+def event_scalars(run_dir) -> dict:
+    """tag -> [(step, value)] of a run folder's event files, as TensorBoard reads them (wall time left out)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    return {tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]
+            if tag != "charts/time_s"}
+
+
+def test_event_files_hold_the_csv_scalars(tiny, tmp_path):
+    train(tiny, tmp_path / "r", method="ndiv", ae_steps=10, steps=40, log_every=10)
+    scalars = event_scalars(tmp_path / "r")
+    rows = read_log(tmp_path / "r" / "metrics.csv")
+    assert {"losses/ae", "losses/d", "losses/g", "losses/ndiv", "losses/f"} <= set(scalars)
+    for tag, points in scalars.items():
+        column = tag.split("/", 1)[1]
+        from_csv = [(int(r["step"]), float(r[column])) for r in rows if r[column]]
+        assert [s for s, _ in points] == [s for s, _ in from_csv] and len(points) > 0
+        assert np.allclose([v for _, v in points], [v for _, v in from_csv], rtol=1e-5)
 
 
 def test_nan_guard_stops_and_keeps_the_last_good_checkpoint(tiny, tmp_path, monkeypatch):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 
@@ -26,3 +27,32 @@ def test_a_preset_is_complete_valid_and_names_its_row(name):
     cfg = config_from_dict(values, name)
     assert cfg.label == row  # ndiv+codes is ndiv with latent codes, a method's file is that method
     assert task in task_names()
+
+
+def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_it(ball_dir, tmp_path):
+    from ndiv_data.errors import NdivError
+    from ndiv_train.train.runs import plan_run, preset_line, write_run_files
+
+    sparse = ball_dir / "sparse.h5"
+    ndiv = plan_run(sparse, tmp_path / "a", False, {})
+    shipped = config_from_dict(load_config_file(preset_path("ball", "ndiv")), "ball/ndiv")
+    assert ndiv.cfg.preset == "ball/ndiv" and ndiv.cfg.samples_per_state == shipped.samples_per_state
+    assert all(getattr(ndiv.cfg, k) == getattr(shipped, k) for k in LEARNING_FIELDS)
+    assert preset_line(ndiv) == "preset ball/ndiv (ndiv_train/presets/ball/ndiv.toml)"
+    write_run_files(ndiv)
+    assert json.loads((tmp_path / "a" / "config.json").read_text())["preset"] == "ball/ndiv"
+    vae = plan_run(sparse, tmp_path / "b", False, {"method": "vae", "steps": 7})
+    assert (vae.cfg.preset, vae.cfg.method, vae.cfg.steps) == ("ball/vae", "vae", 7)  # options beat the file
+    codes = plan_run(sparse, tmp_path / "c", False, {"latent_codes": 8})
+    assert codes.cfg.preset == "ball/ndiv+codes" and codes.cfg.ndiv_lambda == 40.0
+    plain = plan_run(sparse, tmp_path / "d", False, {}, preset="none")
+    assert plain.cfg == dataclasses.replace(TrainConfig(), preset="none")
+    assert preset_line(plain) == "--preset none for ball/ndiv: the trainer's defaults"
+    msgan = plan_run(sparse, tmp_path / "e", False, {"method": "msgan"})
+    assert msgan.cfg.preset == "none" and preset_line(msgan) == "no preset for ball/msgan: the trainer's defaults"
+    other = plan_run(sparse, tmp_path / "f", False, {}, preset="rope/ndiv")
+    assert other.cfg.preset == "rope/ndiv" and other.cfg.real_noise == 0.01
+    with pytest.raises(NdivError, match="no preset 'ball/nope'"):
+        plan_run(sparse, tmp_path / "g", False, {}, preset="nope")
+    with pytest.raises(NdivError, match="--preset does not combine with --resume"):
+        plan_run(sparse, tmp_path / "a", True, {}, preset="none")

@@ -30,32 +30,23 @@ def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     assert not any(l.startswith(("generate", "evaluate")) for l in labels)
 
 
-def test_presets_reach_the_fit_and_an_explicit_steps_wins(tmp_path, monkeypatch):
-    from ndiv_train.train import presets
+def test_presets_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
     from tests.train_data import write_tiny
 
     rep = load_script("reproduce")
-    shipped = tmp_path / "presets" / "tiny"
-    shipped.mkdir(parents=True)
-    (shipped / "gan.toml").write_text('method = "gan"\nsteps = 3\n')
-    (shipped / "ndiv.toml").write_text('method = "ndiv"\nsteps = 3\nsamples_per_state = 6\nhidden = 24\n')
-    (shipped / "ndiv+codes.toml").write_text('method = "ndiv"\nsteps = 3\nsamples_per_state = 6\nhidden = 16\n')
-    monkeypatch.setattr(presets, "PRESETS_DIR", tmp_path / "presets")
     data = tmp_path / "data"
-    write_tiny(data / "sparse.h5", num_states=2, per_state=6, image_size=16)
+    write_tiny(data / "sparse.h5", num_states=2, per_state=6, image_size=16, task="ball")  # the ball presets apply
     log = rep.Log(tmp_path, {})
-    cfg = dict(rep.QUICK, steps=None, ae_steps=2, presets=True)
+    cfg = dict(rep.QUICK, steps=2, ae_steps=2, presets=True)
     runs = tmp_path / "runs"
-    for method in ("gan", "ndiv+codes"):
-        rep.fit(log, data, "tiny", runs / method, method, 0, cfg, 1)
-    rep.fit(log, data, "other", runs / "no-preset", "ndiv", 0, dict(cfg, steps=2), 1)
-    rep.fit(log, data, "tiny", runs / "explicit", "ndiv", 0, dict(cfg, steps=2), 1)
-    rep.fit(log, data, "tiny", runs / "quick", "ndiv", 0, dict(cfg, steps=2, presets=False), 1)
+    for row in ("vae", "ndiv", "ndiv+codes"):
+        rep.fit(log, data, "ball", runs / row, row, 0, cfg, 1)
+    rep.fit(log, data, "ball", runs / "msgan", "msgan", 0, cfg, 1)  # no preset ships for it
+    rep.fit(log, data, "ball", runs / "quick", "ndiv", 0, dict(cfg, presets=False), 1)
+    rep.fit(log, data, "ball", runs / "ndiv", "ndiv", 0, cfg, 1)  # finished: resumed, keeping its preset
     config = {p.name: json.loads((p / "config.json").read_text()) for p in runs.iterdir()}
-    assert config["gan"]["steps"] == 3 and config["gan"]["samples_per_state"] == 32  # the gan row's file
-    codes = config["ndiv+codes"]
-    assert (codes["steps"], codes["samples_per_state"], codes["latent_codes"], codes["hidden"]) == (3, 6, 8, 16)
-    assert (config["no-preset"]["steps"], config["no-preset"]["samples_per_state"]) == (2, 32)
-    assert (config["explicit"]["steps"], config["explicit"]["samples_per_state"]) == (2, 6)  # --steps beats the file
-    assert (config["quick"]["samples_per_state"], config["quick"]["hidden"]) == (32, 128)  # presets off
+    picked = {name: (c["preset"], c["samples_per_state"], c["steps"]) for name, c in config.items()}
+    assert picked == {"vae": ("ball/vae", 32, 2), "ndiv": ("ball/ndiv", 512, 2), "ndiv+codes": ("ball/ndiv+codes", 512, 2),
+                      "msgan": ("none", 32, 2), "quick": ("none", 32, 2)}  # --steps beats every preset's
+    assert (config["ndiv+codes"]["latent_codes"], config["ndiv+codes"]["ndiv_lambda"]) == (8, 40.0)
     assert rep.FULL["presets"] and not rep.QUICK["presets"]

@@ -39,6 +39,7 @@ class TrainConfig:
     ae_batch: int = 32
     states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
     samples_per_state: int = 32  # N latents (and N real actions) per state and step
+    f_samples_per_state: int = 32  # F's rows per state and step: the first of the step's N real rows (all when N is less)
     lr_ae: float = 1e-3
     lr_g: float = 3e-4
     lr_d: float = 3e-4
@@ -55,6 +56,7 @@ class TrainConfig:
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
     real_noise: float = 0.0  # > 0: N(0, std^2) noise on the real actions of each step (normalised box),
     # "instance noise": G (or the cVAE) then fits the training actions smoothed by that kernel
+    preset: str = "none"  # the preset this run started from (TASK/ROW, train/presets.py), or none: a record only
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
     log_every: int = 25
@@ -99,7 +101,7 @@ class TrainConfig:
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise NdivError(f"unknown device {self.device!r} (use cpu or cuda)")
         positive = ("cpu_threads", "feature_dim", "latent_dim", "hidden", "ae_batch", "states_per_step", "checkpoint_every",
-                    "keep_checkpoints", "log_every", "d_steps", "d_action_scale", "lr_ae", "lr_g", "lr_d", "lr_f")
+                    "keep_checkpoints", "log_every", "f_samples_per_state", "d_steps", "d_action_scale", "lr_ae", "lr_g", "lr_d", "lr_f")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")

@@ -16,7 +16,7 @@ from ndiv_train.train import distributed as ddp
 from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
 from ndiv_train.train.data import TrainingData
 from ndiv_train.models import Sizes, build_models, update_ema
-from ndiv_train.train.runlog import CsvLog, format_losses, progress_bar
+from ndiv_train.train.runlog import RunLog, format_losses, progress_bar
 from ndiv_train.train.runs import RunPlan, write_run_files
 from ndiv_train.train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
 
@@ -81,7 +81,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
         gen.set_state(saved["rng"][ctx.rank])
         start, elapsed = int(saved["step"]), float(saved["elapsed_s"])
     trained = {name: ddp.wrap(net, ctx) for name, net in nets.items()}
-    log = CsvLog(plan.run_dir / "metrics.csv", start if plan.resume else None) if ctx.is_main else None
+    log = RunLog(plan.run_dir, start if plan.resume else None) if ctx.is_main else None
     feats, losses, t0 = None, {}, time.perf_counter() - elapsed
     with progress_bar(progress and ctx.is_main) as bar:
         task = bar.add_task("train", total=cfg.total_steps, completed=start, losses="")

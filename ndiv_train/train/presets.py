@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ndiv_data.errors import NdivError
+
 PRESETS_DIR = Path(__file__).resolve().parent.parent / "presets"
-# where and how a run goes, not what it learns: these come from the command line
-RUN_FIELDS = ("seed", "device", "cpu_threads", "checkpoint_every", "keep_checkpoints", "log_every")
+# where and how a run goes, not what it learns: these come from the command line (and `preset` records the file)
+RUN_FIELDS = ("seed", "device", "cpu_threads", "checkpoint_every", "keep_checkpoints", "log_every", "preset")
+NONE = "none"  # --preset none: the TrainConfig defaults
 
 
 def preset_path(task: str, row: str) -> Path | None:
@@ -23,3 +26,18 @@ def preset_path(task: str, row: str) -> Path | None:
 def preset_names() -> list[str]:
     """Every shipped preset as TASK/ROW."""
     return sorted(f"{p.parent.name}/{p.stem}" for p in PRESETS_DIR.glob("*/*.toml"))
+
+
+def choose_preset(task: str, row: str, choice: str | None) -> tuple[str, Path | None]:
+    """(name, file) of the preset a new run of `row` on `task` starts from: `choice` None picks the
+    task's file for the row (none when there is none), "none" the defaults, "ROW" or "TASK/ROW" a file."""
+    if choice is None:
+        path = preset_path(task, row)
+        return (f"{task}/{row}", path) if path else (NONE, None)
+    if choice == NONE:
+        return NONE, None
+    name = choice if "/" in choice else f"{task}/{choice}"
+    path = preset_path(*name.split("/", 1)) if name.count("/") == 1 else None
+    if path is None:
+        raise NdivError(f"no preset {name!r} (shipped: {', '.join(preset_names())}; or --preset none)")
+    return name, path

@@ -16,8 +16,9 @@ from ndiv_data.errors import NdivError
 from ndiv_data.io.reader import DatasetInfo
 from ndiv_data.io.atomic import write_text_atomic
 from ndiv_train.train.checkpoint import latest_checkpoint
-from ndiv_train.train.config import TrainConfig, apply_overrides, config_from_dict, save_config
+from ndiv_train.train.config import TrainConfig, apply_overrides, config_from_dict, load_config_file, save_config
 from ndiv_train.train.data import find_default_data, open_training_file
+from ndiv_train.train.presets import NONE, PRESETS_DIR, choose_preset, preset_path
 
 DEFAULT_RUNS_ROOT = Path("runs")
 # what may change when a run is resumed: its length and where/how often it reports, nothing it learns from
@@ -51,9 +52,16 @@ def read_run_json(run_dir: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, source: str = "options") -> RunPlan:
-    """The config, data file and run folder of `ndiv-train fit`; one-line NdivErrors for bad input."""
+def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, source: str = "options",
+             preset: str | None = None) -> RunPlan:
+    """The config, data file and run folder of `ndiv-train fit`; one-line NdivErrors for bad input.
+
+    A new run starts from a preset (train/presets.py): `preset` None takes the training file's task and
+    the row `values` ask for, "none" the defaults; `values` (config file, options, --set) override it.
+    """
     if resume:
+        if preset is not None:
+            raise NdivError("--preset does not combine with --resume: a resumed run keeps the config it started with")
         if out is None:
             raise NdivError("--resume needs --out RUN_DIR, the run to continue")
         if not (Path(out) / "config.json").is_file():
@@ -70,13 +78,25 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
         cfg = apply_overrides(saved, values, source).check()
         data_path = Path(data) if data else Path(read_run_json(out)["data"])
         return RunPlan(cfg, data_path, Path(out), True, open_training_file(data_path))
-    cfg = config_from_dict(values, source)
     data_path = Path(data) if data else find_default_data()
     info = open_training_file(data_path)
+    row = apply_overrides(TrainConfig(), values, source).label  # the row asked for, before any preset
+    name, path = choose_preset(info.task, row, preset)
+    base = load_config_file(path) if path else {}
+    cfg = apply_overrides(apply_overrides(TrainConfig(), base, str(path)), values | {"preset": name}, source).check()
     run_dir = Path(out) if out else default_run_dir(info.task, cfg.method, cfg.seed)
     if (run_dir / "config.json").exists() or latest_checkpoint(run_dir):
         raise NdivError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another --out")
     return RunPlan(cfg, data_path, run_dir, False, info)
+
+
+def preset_line(plan: RunPlan) -> str:
+    """What a new run starts from, for the command line to print."""
+    if plan.cfg.preset == NONE:
+        task, row = plan.info.task, plan.cfg.label
+        why = "no preset for" if preset_path(task, row) is None else "--preset none for"
+        return f"{why} {task}/{row}: the trainer's defaults"
+    return f"preset {plan.cfg.preset} ({preset_path(*plan.cfg.preset.split('/', 1)).relative_to(PRESETS_DIR.parents[1])})"
 
 
 def write_run_files(plan: RunPlan) -> None:

@@ -89,8 +89,10 @@ def vae_step(cfg, data, feats, nets, opts, gen) -> dict:
 
 
 def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
-    """F(state feature, real action) -> standardised next state and next-image feature, L2."""
-    rows = rows.reshape(-1)
+    """F(state feature, real action) -> standardised next state and next-image feature, L2, on the first
+    f_samples_per_state of each state's rows (drawn uniformly, so any of them are a uniform sample):
+    F needs no more rows than the baselines' 32 per state, however many the generative model draws."""
+    rows = rows[:, : cfg.f_samples_per_state].reshape(-1)
     feature = feats["state"][data.state_index[rows]]
     pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows])
     loss = losses.l2_loss(pred_state, data.state_norm.forward(data.next_state[rows]))
