@@ -175,7 +175,35 @@ def main(argv=None) -> int:
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
     log.save()
     print(f"reproduction finished in {log.record['total_seconds']} s: {out / 'report' / 'table1.md'}")
+    if args.quick:
+        table = json.loads((out / "report" / "table1.json").read_text())["table"]
+        print("\n".join(verdict(table, tasks[0], cfg)))
     return 0
+
+
+def verdict(table: dict, task: str, cfg: dict) -> list[str]:
+    """Three lines on the quick run's table: ndiv's modes and validity against the baselines', the
+    comparisons on JSD, SW and coverage, and where the full-length results are."""
+    rows = table[task]
+    names = {"ndiv": "ndiv", "vae": "cVAE", "gan": "cGAN"}
+    present = [m for m in names if m in rows]
+
+    def mean(row: str, key: str) -> float:
+        return rows[row][key]["mean"]
+
+    def modes(row: str) -> str:
+        return f"{mean(row, 'modes_hit'):.0f} of {mean(row, 'num_modes'):.0f} modes, validity {mean(row, 'validity'):.3f}"
+
+    lines = ["verdict: " + "; ".join(f"{names[m]} {modes(m)}" for m in present)]
+    better = {"jsd": lambda a, b: a < b, "sw": lambda a, b: a < b, "coverage": lambda a, b: a > b}
+    ahead = [k for k, wins in better.items() if all(wins(mean("ndiv", k), mean(m, k)) for m in present if m != "ndiv")]
+    cells = ", ".join(f"{k} " + " / ".join(f"{mean(m, k):.3f}" for m in present) for k in better)
+    lines.append(f"         {cells} ({' / '.join(names[m] for m in present)}): ndiv is ahead of both baselines on "
+                 + (", ".join(ahead) if ahead else "none of them"))
+    steps = f"{cfg['steps']}-step fits" if cfg["steps"] else "the presets' fits"
+    lines.append(f"         {steps} of seed(s) {cfg['seeds']}, one task; the full results (3 seeds, ball, rope and "
+                 "roller, against the strongest reference rows): docs/results.md")
+    return lines
 
 
 if __name__ == "__main__":
