@@ -26,12 +26,13 @@ install-test: $(VENV)/.test
 
 ## set up, then the main job on the default task: generate -> inspect -> preview -> fit -> evaluate -> report
 demo: install
-	$(BIN)/ndiv-data generate $(TASK)
-	$(BIN)/ndiv-data info data/$(TASK)/sparse.h5
-	$(BIN)/ndiv-data validate data/$(TASK)/dense.h5
-	$(BIN)/ndiv-data preview data/$(TASK)/dense.h5 --out data/$(TASK)/preview.png
-	$(BIN)/python scripts/reproduce.py --quick
-	@echo "main job done: data in data/$(TASK)/, runs and report in runs/reproduce-quick/ (report/table1.md)"
+	@start=$$(date +%s); set -e; \
+	$(BIN)/ndiv-data generate $(TASK); \
+	$(BIN)/ndiv-data info data/$(TASK)/sparse.h5; \
+	$(BIN)/ndiv-data validate data/$(TASK)/dense.h5; \
+	$(BIN)/ndiv-data preview data/$(TASK)/dense.h5 --out data/$(TASK)/preview.png; \
+	$(BIN)/python scripts/reproduce.py --quick; \
+	echo "main job done in $$(( $$(date +%s) - start )) s: data in data/$(TASK)/, runs and report in runs/reproduce-quick/ (report/table1.md, fig2_$(TASK).png)"
 
 ## Table 1 and Figures 2-3: every task x {vae, gan, ndiv, ndiv+codes} x 3 seeds, under 3 h here (docs/results.md says what it took)
 reproduce: install

@@ -1,7 +1,7 @@
 """Reproduce Table 1 and Figures 2-3: generate, fit every task x method x seed, evaluate, re-simulate, report.
 
     python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv, ndiv+codes x seeds 0-2
-    python scripts/reproduce.py --quick    # a few minutes: ball only, short fits, 2 seeds
+    python scripts/reproduce.py --quick    # a few minutes: ball only, 6,000-step fits from the presets, 1 seed
 
 Multi-state tasks (rope, roller) also get dense_seen.h5 (`--seen-states 4`, the first four training
 states), and every run of them is evaluated on it too, into RUN/eval_seen.json (the seen-states
@@ -34,9 +34,12 @@ VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent wit
 # measured settings, each file saying why), as `ndiv-train fit` does by default; the quick run names
 # --preset none: the trainer's defaults with short fits.
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
-        "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True}
-QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
-         "steps": 1000, "ae_steps": 100, "resim_actions": 500, "presets": False}
+        "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True, "quick_configs": False}
+# The quick run (make demo): ball, one seed, every row from its preset at 6,000 steps, and where
+# scripts/quick/TASK-ROW.toml exists that file over the preset (what a short fit needs, with its figures).
+# ndiv first: the longest fit starts at once, the two baselines share the other core.
+QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10_000, "n_eval": None,
+         "steps": 6000, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 
 
@@ -113,6 +116,8 @@ def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: di
     resume = (run / "config.json").exists()  # finishes an interrupted run; a finished one returns at once
     argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
             "--out", str(run), "--quiet", *(["--preset", preset] if preset and not resume else []), *overrides]
+    quick = HERE / "quick" / f"{task}-{row}.toml"
+    argv += ["--config", str(quick)] if cfg["quick_configs"] and quick.exists() else []
     argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # an option overrides the preset's value
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
     if resume:  # keeping the preset it started from
@@ -142,7 +147,7 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, short fits, 2 seeds)")
+    parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, 6,000-step fits, 1 seed)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/reproduce or runs/reproduce-quick)")
     parser.add_argument("--tasks", help="comma-separated tasks")
     parser.add_argument("--methods", help=f"comma-separated methods, or the extra rows {', '.join(VARIANTS)}")
