@@ -1,7 +1,7 @@
 """Reproduce Table 1 and Figures 2-3: generate, fit every task x method x seed, evaluate, re-simulate, report.
 
     python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv, ndiv+codes x seeds 0-2
-    python scripts/reproduce.py --quick    # a few minutes: ball only, short fits, 2 seeds
+    python scripts/reproduce.py --quick    # a few minutes: ball only, 6,000-step fits from the presets, 1 seed
 
 Multi-state tasks (rope, roller) also get dense_seen.h5 (`--seen-states 4`, the first four training
 states), and every run of them is evaluated on it too, into RUN/eval_seen.json (the seen-states
@@ -31,11 +31,15 @@ HERE = Path(__file__).resolve().parent
 # Extra rows beyond the seed: a name usable in --methods -> (the trainer's method, its config overrides).
 VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent with a discrete part (docs/training.md)
 # The full run trains each row with its preset, ndiv_train/presets/TASK/ROW.toml, where one exists (the
-# measured settings, each file saying why); the quick run uses the trainer's defaults with short fits.
+# measured settings, each file saying why), as `ndiv-train fit` does by default; the quick run names
+# --preset none: the trainer's defaults with short fits.
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
-        "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True}
-QUICK = {"tasks": "ball", "methods": "vae,gan,ndiv", "seeds": "0,1", "dense_n": 4000, "n_eval": 2000,
-         "steps": 1000, "ae_steps": 100, "resim_actions": 500, "presets": False}
+        "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True, "quick_configs": False}
+# The quick run (make demo): ball, one seed, every row from its preset at 6,000 steps, and where
+# scripts/quick/TASK-ROW.toml exists that file over the preset (what a short fit needs, with its figures).
+# ndiv first: the longest fit starts at once, the two baselines share the other core.
+QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10_000, "n_eval": None,
+         "steps": 6000, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 
 
@@ -108,13 +112,16 @@ def threads_env(threads: int) -> dict:
 
 def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: dict, threads: int) -> None:
     method, overrides = VARIANTS.get(row, (row, []))
-    preset = preset_path(task, row) if cfg["presets"] else None
+    preset = (f"{task}/{row}" if preset_path(task, row) else None) if cfg["presets"] else "none"
+    resume = (run / "config.json").exists()  # finishes an interrupted run; a finished one returns at once
     argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
-            "--out", str(run), "--quiet", *(["--config", str(preset)] if preset else []), *overrides]
+            "--out", str(run), "--quiet", *(["--preset", preset] if preset and not resume else []), *overrides]
+    quick = HERE / "quick" / f"{task}-{row}.toml"
+    argv += ["--config", str(quick)] if cfg["quick_configs"] and quick.exists() else []
     argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # an option overrides the preset's value
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
-    if (run / "config.json").exists():
-        argv.append("--resume")  # finishes an interrupted run; a finished one returns at once
+    if resume:  # keeping the preset it started from
+        argv.append("--resume")
     log.run(f"fit {run.name}", argv, threads_env(threads))
 
 
@@ -140,7 +147,7 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, short fits, 2 seeds)")
+    parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, 6,000-step fits, 1 seed)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/reproduce or runs/reproduce-quick)")
     parser.add_argument("--tasks", help="comma-separated tasks")
     parser.add_argument("--methods", help=f"comma-separated methods, or the extra rows {', '.join(VARIANTS)}")
@@ -173,7 +180,35 @@ def main(argv=None) -> int:
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
     log.save()
     print(f"reproduction finished in {log.record['total_seconds']} s: {out / 'report' / 'table1.md'}")
+    if args.quick:
+        table = json.loads((out / "report" / "table1.json").read_text())["table"]
+        print("\n".join(verdict(table, tasks[0], cfg)))
     return 0
+
+
+def verdict(table: dict, task: str, cfg: dict) -> list[str]:
+    """Three lines on the quick run's table: ndiv's modes and validity against the baselines', the
+    comparisons on JSD, SW and coverage, and where the full-length results are."""
+    rows = table[task]
+    names = {"ndiv": "ndiv", "vae": "cVAE", "gan": "cGAN"}
+    present = [m for m in names if m in rows]
+
+    def mean(row: str, key: str) -> float:
+        return rows[row][key]["mean"]
+
+    def modes(row: str) -> str:
+        return f"{mean(row, 'modes_hit'):.0f} of {mean(row, 'num_modes'):.0f} modes, validity {mean(row, 'validity'):.3f}"
+
+    lines = ["verdict: " + "; ".join(f"{names[m]} {modes(m)}" for m in present)]
+    better = {"jsd": lambda a, b: a < b, "sw": lambda a, b: a < b, "coverage": lambda a, b: a > b}
+    ahead = [k for k, wins in better.items() if all(wins(mean("ndiv", k), mean(m, k)) for m in present if m != "ndiv")]
+    cells = ", ".join(f"{k} " + " / ".join(f"{mean(m, k):.3f}" for m in present) for k in better)
+    lines.append(f"         {cells} ({' / '.join(names[m] for m in present)}): ndiv is ahead of both baselines on "
+                 + (", ".join(ahead) if ahead else "none of them"))
+    steps = f"{cfg['steps']}-step fits" if cfg["steps"] else "the presets' fits"
+    lines.append(f"         {steps} of seed(s) {cfg['seeds']}, one task; the full results (3 seeds, ball, rope and "
+                 "roller, against the strongest reference rows): docs/results.md")
+    return lines
 
 
 if __name__ == "__main__":
