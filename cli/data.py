@@ -72,11 +72,11 @@ def merge(
 
 @app.command("tasks")
 def list_tasks() -> None:
-    """List the registered tasks."""
-    from ndiv_data.tasks import REGISTRY
+    """List the tasks: the built-in ones and those registered by installed packages (entry points `ndiv.tasks`)."""
+    from ndiv_data.tasks import task_class, task_names
 
-    for name in sorted(REGISTRY):
-        task = REGISTRY[name]
+    for name in task_names():
+        task = task_class(name)
         print(f"{name:8s} {task.summary}  actions: {', '.join(task.action_names)}")
 
 

@@ -1,7 +1,8 @@
 """What a task is: its states, action box, hidden valid set, simulator and renderer.
 
 A task is data plus a few functions. Adding one means a new file in this folder and one line in
-the registry (tasks/__init__.py); generation, files, previews and the trainer need nothing else.
+the registry (tasks/__init__.py), or a subclass in another package registered through an entry point
+(docs/tasks-from-packages.md); generation, files, previews and the trainer need nothing else.
 """
 from __future__ import annotations
 
