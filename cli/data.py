@@ -107,11 +107,28 @@ def validate(path: Path = typer.Argument(..., help="A sparse.h5 or dense.h5 file
 
 
 @app.command()
-def card(path: Path = typer.Argument(..., help="A dataset folder, or a file in it.")) -> None:
-    """Write the folder's Croissant 1.1 card (croissant.json): metadata, and each file with its sha256."""
+def card(
+    path: Path = typer.Argument(..., help="A dataset folder, or a file in it."),
+    export: bool = typer.Option(True, "--export/--no-export",
+                                help="First write FOLDER/parquet when it is absent or stale, for the RecordSets."),
+) -> None:
+    """Write the folder's Croissant 1.1 card (croissant.json): metadata, each file with its sha256, and
+    RecordSets over the folder's Parquet export."""
     from ndiv_data.io.card import write_card
 
-    console.print(f"wrote {write_card(path)}")
+    console.print(f"wrote {write_card(path, export=export)}")
+
+
+@app.command("export")
+def export_command(
+    path: Path = typer.Argument(..., help="A dataset folder (every .h5 file in it), or one dataset file."),
+    to: str = typer.Option(..., "--to", help="parquet (Hugging Face-ready) or lerobot (LeRobotDataset v3)."),
+    out: Optional[Path] = typer.Option(None, help="Output folder (default: FOLDER/parquet or FOLDER/lerobot)."),
+) -> None:
+    """Export dataset files to Parquet for Hugging Face `datasets`, or to LeRobot's dataset layout (docs/exporting.md)."""
+    from ndiv_data.export import export
+
+    console.print(f"wrote {export(path, to, out)}")
 
 
 @app.command()

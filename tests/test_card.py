@@ -95,3 +95,67 @@ def test_reference_validator_accepts_the_card(folder):
     metadata = mlc.Dataset(str(folder / CARD_NAME)).metadata
     assert sorted(d.name for d in metadata.distribution) == ["dense.h5", "dense.json", "sparse.h5", "sparse.json"]
     assert not metadata.ctx.issues.errors
+
+
+def records(card_file, name: str) -> dict:
+    """Every record of a RecordSet, as mlcroissant yields them, gathered into columns (images as arrays)."""
+    import numpy as np
+
+    mlc = pytest.importorskip("mlcroissant", reason="the `loaders` test extra installs mlcroissant")
+    columns: dict[str, list] = {}
+    for record in mlc.Dataset(jsonld=str(card_file)).records(record_set=name):
+        for key, value in record.items():
+            field = key.split("/", 1)[1]
+            columns.setdefault(field, []).append(np.asarray(value) if hasattr(value, "getpixel") else value)
+    return columns
+
+
+def test_the_card_loads_the_rows_with_mlcroissant(folder):
+    """RecordSets over the Parquet export: mlcroissant's records are the HDF5 rows, value for value."""
+    import numpy as np
+
+    from tests.h5_rows import assert_rows_equal, h5_rows
+
+    pytest.importorskip("pyarrow", reason="the `loaders` test extra installs pyarrow")
+    card_file = write_card(folder, export=True)
+    card = json.loads(card_file.read_text())
+    assert [r["name"] for r in card["recordSet"]] == ["dense", "sparse"]
+    objects = {o["contentUrl"]: o for o in card["distribution"] if o["@type"] == "cr:FileObject"}
+    for name in ("sparse.h5", "dense.h5", "parquet/ndiv_export.json"):
+        assert objects[name]["sha256"] == file_sha256(folder / name)
+    assert {o["includes"] for o in card["distribution"] if o["@type"] == "cr:FileSet"} == {
+        "parquet/sparse/*.parquet", "parquet/dense/*.parquet"}
+    for name in ("sparse", "dense"):
+        want = h5_rows(folder / f"{name}.h5")
+        got = records(card_file, name)
+        split = [s.decode() if isinstance(s, bytes) else s for s in got.pop("split")]
+        order = np.argsort(got["row"], kind="stable")
+        got = {k: [v[i] for i in order] for k, v in got.items()}
+        split = np.asarray(split)[order]
+        assert_rows_equal(got, want, np.arange(len(order)), f"{name}: ")
+        if name == "sparse":
+            assert sorted(np.flatnonzero(split == "validation")) == sorted(want["_splits"]["val"])
+            assert set(split) == {"train", "validation"}
+        else:
+            assert set(split) == {"test"} and "component" in got
+
+
+def test_the_card_with_recordsets_passes_the_reference_validator(folder):
+    mlc = pytest.importorskip("mlcroissant", reason="the `loaders` test extra installs mlcroissant")
+    pytest.importorskip("pyarrow", reason="the `loaders` test extra installs pyarrow")
+    write_card(folder, export=True)
+    done = subprocess.run([sys.executable, "-m", "mlcroissant.scripts.validate", "--jsonld", str(folder / CARD_NAME)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0 and "error" not in done.stdout.lower(), done.stdout + done.stderr
+    assert not mlc.Dataset(str(folder / CARD_NAME)).metadata.ctx.issues.errors
+
+
+def test_a_stale_export_is_refused_then_refreshed(folder):
+    pytest.importorskip("pyarrow", reason="the `loaders` test extra installs pyarrow")
+    from ndiv_data.export import export
+
+    export(folder / "sparse.h5", "parquet", folder / "parquet")  # only the sparse file: dense.h5 is missing from it
+    with pytest.raises(DatasetError, match="does not hold the current dense.h5"):
+        build_card(folder)
+    card = json.loads(write_card(folder, export=True).read_text())
+    assert [r["name"] for r in card["recordSet"]] == ["dense", "sparse"]

@@ -1,4 +1,4 @@
-"""Every Python snippet of docs/loading.md, and the plain-h5py one of specs/dataset.md, runs as written."""
+"""Every Python snippet of docs/loading.md and docs/exporting.md, and the plain-h5py one of specs/dataset.md, runs as written."""
 from __future__ import annotations
 
 import os
@@ -36,7 +36,7 @@ def snippets(path: Path) -> list[tuple[str, str]]:
     return found
 
 
-DOC = snippets(ROOT / "docs" / "loading.md")
+DOC = snippets(ROOT / "docs" / "loading.md") + snippets(ROOT / "docs" / "exporting.md")
 
 
 @pytest.fixture(scope="module")

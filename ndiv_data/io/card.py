@@ -1,10 +1,12 @@
 """Croissant 1.1 cards (JSON-LD): a dataset folder's metadata and one FileObject per file with sha256.
 
 The card is `croissant.json` beside the files and their sidecar JSONs. It describes every ndiv
-dataset file of the folder (each validated first, so a card never vouches for a bad file).
-Croissant RecordSets can only extract fields from CSV, JSON, Parquet, images and the like: it
-has no way to address arrays inside an HDF5 file, so the card carries no RecordSet and lists the
-arrays with their shapes and units under `variableMeasured` instead (specs/dataset.md has the layout).
+dataset file of the folder (each validated first, so a card never vouches for a bad file) and lists
+the arrays with their shapes and units under `variableMeasured` (specs/dataset.md has the layout).
+Croissant RecordSets can only extract fields from CSV, JSON, Parquet, images and the like, not from
+arrays inside an HDF5 file: the RecordSets describe the folder's Parquet export (FOLDER/parquet,
+ndiv_data/export/croissant.py), which `write_card(..., export=True)` (`ndiv-data card`) brings up to
+date first. Without an export the card has no RecordSet.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from pathlib import Path
 
 from ndiv_data import __version__
 from ndiv_data.errors import DatasetError
+from ndiv_data.export.croissant import MANIFEST, PARQUET_DIR, parquet_parts, read_manifest, stale_sources
 from ndiv_data.io import schema
 from ndiv_data.io.atomic import write_text_atomic
 from ndiv_data.io.checksums import file_sha256, sidecar_path
@@ -77,6 +80,10 @@ NO_RECORDSET = (
     "Croissant 1.1 RecordSets cannot extract arrays from HDF5 files, so this card has none; the arrays "
     "are listed in variableMeasured and read with h5py or the ndiv loaders (docs/loading.md)."
 )
+WITH_RECORDSETS = (
+    "The HDF5 arrays are listed in variableMeasured; the RecordSets (one per file) read the same rows from "
+    "the folder's Parquet export (parquet/, images as PNG), which Croissant readers can load."
+)
 
 
 def card_path(path) -> Path:
@@ -134,6 +141,19 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
         distribution.append(_file_object(f, HDF5_MIME, f"{what} (schema {schema.SCHEMA_NAME} {info.schema_version})"))
         distribution.append(_file_object(sidecar_path(f), "application/json", f"sidecar metadata of {f.name}"))
         variables += _variables(f)
+    folder = files[0].parent
+    stale = stale_sources(folder, {o["contentUrl"]: o["sha256"] for o in distribution if o["encodingFormat"] == HDF5_MIME})
+    file_sets, record_sets = parquet_parts(folder, {f.name: i for f, i in zip(files, infos)}) if not stale else ([], [])
+    if stale and read_manifest(folder) is not None:
+        raise DatasetError(f"{folder}/{PARQUET_DIR} does not hold the current {', '.join(stale)}: "
+                           f"rerun `ndiv-data export {folder} --to parquet`, or `ndiv-data card {folder}`")
+    if file_sets:
+        manifest = folder / PARQUET_DIR / MANIFEST
+        distribution.append(_file_object(manifest, "application/json", "the Parquet export's manifest: "
+                                         "each source file's sha256 and ndiv's version") | {
+                                         "@id": f"{PARQUET_DIR}/{MANIFEST}", "name": f"{PARQUET_DIR}/{MANIFEST}",
+                                         "contentUrl": f"{PARQUET_DIR}/{MANIFEST}"})
+    distribution += file_sets
     first = infos[0]
     return {
         "@context": CONTEXT,
@@ -143,7 +163,7 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
         "description": (
             f"Simulated physical manipulations ({', '.join(tasks)}) for learning a hidden action space "
             "from few observations: per row a state, an action and the simulated outcome (state and image); "
-            "dense files add the hidden valid set. " + NO_RECORDSET
+            "dense files add the hidden valid set. " + (WITH_RECORDSETS if record_sets else NO_RECORDSET)
         ),
         "license": license_url,
         "version": schema.SCHEMA_VERSION,
@@ -153,12 +173,20 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
         "sdVersion": __version__,
         "distribution": distribution,
         "variableMeasured": variables,
-        "recordSet": [],
+        "recordSet": record_sets,
     }
 
 
-def write_card(path, **kwargs) -> Path:
-    """Write the card beside the files, atomically; return its path."""
+def write_card(path, export: bool = False, **kwargs) -> Path:
+    """Write the card beside the files, atomically; return its path.
+
+    With `export`, first bring the folder's Parquet export up to date (written when absent or stale),
+    so that the card carries RecordSets.
+    """
+    if export:
+        from ndiv_data.export import refresh_parquet
+
+        refresh_parquet(path)
     card = build_card(path, **kwargs)
     return write_text_atomic(card_path(path), json.dumps(card, indent=2) + "\n")
 
