@@ -1,4 +1,4 @@
-"""Shared fixtures: one small ball dataset per test session (generated once, a few seconds)."""
+"""Shared fixtures: a small ball and a small roller dataset per test session (generated once, a few seconds)."""
 from __future__ import annotations
 
 import pytest
@@ -10,6 +10,16 @@ def ball_dir(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("ball")
     generate(GenerateRequest("ball", out, n=300, dense_n=1000, seed=3, image_size=32))
+    return out
+
+
+@pytest.fixture(scope="session")
+def roller(tmp_path_factory):
+    """A small two-state roller folder: sparse rows over two states, dense rows of two held-out states."""
+    from ndiv_data.generate import GenerateRequest, generate
+
+    out = tmp_path_factory.mktemp("roller")
+    generate(GenerateRequest("roller", out, n=150, dense_n=200, states=2, test_states=2, seed=5, image_size=16))
     return out
 
 

@@ -20,16 +20,6 @@ datasets = pytest.importorskip("datasets", reason="the `loaders` test extra inst
 pq = pytest.importorskip("pyarrow.parquet", reason="the `loaders` test extra installs pyarrow")
 
 
-@pytest.fixture(scope="module")
-def roller(tmp_path_factory):
-    """A small two-state roller folder: sparse rows over two states, dense rows of two held-out states."""
-    from ndiv_data.generate import GenerateRequest, generate
-
-    out = tmp_path_factory.mktemp("roller")
-    generate(GenerateRequest("roller", out, n=150, dense_n=200, states=2, test_states=2, seed=5, image_size=16))
-    return out
-
-
 def numpy_columns(ds) -> dict:
     """Every column of a datasets.Dataset, images decoded by datasets itself (PIL) into arrays."""
     out = {}

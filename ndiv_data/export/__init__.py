@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ndiv_data.errors import NdivError
 
-FORMATS = ("parquet",)
+FORMATS = ("parquet", "lerobot")
 
 
 def default_out(path, fmt: str) -> Path:

@@ -53,6 +53,8 @@ def column(values, arrow_type):
     if pa.types.is_struct(arrow_type):  # datasets.Image: {bytes, path}
         return pa.StructArray.from_arrays([pa.array(values, pa.binary()), pa.nulls(len(values), pa.string())],
                                           fields=list(arrow_type))
+    if pa.types.is_list(arrow_type):  # variable length: a list of Python lists
+        return pa.array(list(values), arrow_type)
     if pa.types.is_fixed_size_list(arrow_type):
         flat = np.ascontiguousarray(values).reshape(-1)
         return pa.FixedSizeListArray.from_arrays(pa.array(flat, arrow_type.value_type), arrow_type.list_size)

@@ -82,7 +82,8 @@ class Source:
                 "sim_params": i.sim_params, "generator": i.generator}
 
     def batches(self, rows: np.ndarray, batch_rows: int = BATCH_ROWS):
-        """The samples of `rows` (sorted row indices), in order, `batch_rows` at a time."""
+        """The samples of `rows` (sorted row indices), in order, `batch_rows` at a time: COLUMNS, the
+        images as PNG bytes, and as pixels too (`state_pixels`, `next_pixels`: uint8 arrays)."""
         rows = np.asarray(rows, np.int64)
         with NdivDataset(self.path) as ds:
             names = ["action", "state_index", "next_state", "next_image"] + (["constraint/component"] if self.dense else [])
@@ -108,6 +109,7 @@ class Source:
                 }
                 if self.dense:
                     batch["component"] = read["constraint/component"]
+                batch["state_pixels"], batch["next_pixels"] = self.state_images[sidx], read["next_image"]
                 yield batch
 
 
