@@ -1,6 +1,7 @@
 """Generate a task's dataset files from a GenerateRequest: states, sampled rows, splits, hidden constraint.
 
-`generate` plans each file's work units, has them sampled (ndiv_data/rejection.py) and assembles and
+`generate` plans each file's work units, has them sampled (ndiv_data/rejection.py), spools the rows to a
+scratch file as they come (io/stream.py, so memory does not grow with the file) and assembles and
 writes sparse.h5 and dense.h5; with a shard (K, N) it writes only shard K's rows, as a shard file
 (ndiv_data/io/shards.py) for ndiv_data/merge.py to join. With `seen_states` K > 0 (multi-state tasks)
 a third file, dense_seen.h5, holds dense rows of the first K training states (the sparse file's ids
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import os
 import platform
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,7 +22,8 @@ from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
 from ndiv_data.io.shards import shard_path, write_shard
 from ndiv_data.io.writer import write_dataset
-from ndiv_data.rejection import Job, empty_rows, make_splits, plan_units, run_parallel, split_counts
+from ndiv_data.io.stream import Spool
+from ndiv_data.rejection import Job, empty_rows, iter_parallel, make_splits, plan_units, run_parallel, split_counts
 from ndiv_data.tasks import get_task
 
 MAX_IMAGE_SIZE = 128
@@ -202,6 +205,32 @@ def build_kind(req: GenerateRequest, kind: str, progress_factory=None) -> tuple[
     return assemble_kind(req, plan, rows)
 
 
+@contextmanager
+def spool_rows(req: GenerateRequest, kind: str, units: list, target: Path, progress=None):
+    """The sampled rows of `units`, spooled to a scratch file beside `target` as chunks finish: a dict
+    of io.stream.Rows for the writers to copy a slab at a time. The scratch file goes when the block ends."""
+    task = get_task(req.task, **req.task_overrides)
+    specs = {name: (a.shape[1:], a.dtype) for name, a in empty_rows(task, req.image_size).items()}
+    for stale in target.parent.glob(f".{target.name}.rows-*"):  # left by a killed run
+        stale.unlink(missing_ok=True)
+    spool = Spool(target.with_name(f".{target.name}.rows-{os.getpid()}"), sum(u.count for u in units), specs)
+    try:
+        for part in (iter_parallel(job_for(req, kind), units, req.workers, progress) if units else ()):
+            spool.append(part)
+        yield spool.rows()
+    finally:
+        spool.close()
+
+
+@contextmanager
+def spooled_kind(req: GenerateRequest, kind: str, target: Path, progress_factory=None):
+    """build_kind's (attrs, arrays, group_attrs), the row arrays spooled beside `target` (spool_rows)."""
+    plan = plan_kind(req, kind)
+    progress = progress_factory(kind, plan.total) if progress_factory else None
+    with spool_rows(req, kind, plan.units, target, progress) as rows:
+        yield assemble_kind(req, plan, rows)
+
+
 def assemble_kind(req: GenerateRequest, plan: KindPlan, rows: dict, generator: dict | None = None
                   ) -> tuple[dict, dict, dict]:
     """The file's (attrs, arrays, group_attrs) from its sampled rows (all units, in order).
@@ -251,8 +280,8 @@ def generate(req: GenerateRequest, progress_factory=None) -> list[Path]:
             written.append(generate_shard(req, kind, progress_factory))
             continue
         path = Path(req.out) / f"{kind}.h5"
-        attrs, arrays, group_attrs = build_kind(req, kind, progress_factory)
-        written.append(write_dataset(path, attrs, arrays, group_attrs))
+        with spooled_kind(req, kind, path, progress_factory) as (attrs, arrays, group_attrs):
+            written.append(write_dataset(path, attrs, arrays, group_attrs))
     return written
 
 
@@ -262,12 +291,9 @@ def generate_shard(req: GenerateRequest, kind: str, progress_factory=None) -> Pa
     start, stop = shard_bounds(len(plan.units), index, count)
     units = plan.units[start:stop]
     progress = progress_factory(kind, sum(u.count for u in units)) if progress_factory else None
-    if units:
-        rows = run_parallel(job_for(req, kind), units, req.workers, progress)
-    else:
-        rows = empty_rows(plan.task, req.image_size)
-    return write_shard(shard_path(req.out, kind, index, count), kind, req.content_key(), versions(), req.shard,
-                       (start, stop, len(plan.units)), rows)
+    path = shard_path(req.out, kind, index, count)
+    with spool_rows(req, kind, units, path, progress) as rows:
+        return write_shard(path, kind, req.content_key(), versions(), req.shard, (start, stop, len(plan.units)), rows)
 
 
 def shard_bounds(num_units: int, index: int, count: int) -> tuple[int, int]:

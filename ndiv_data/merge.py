@@ -4,7 +4,8 @@
 the request, and every unit draws from its own random stream, so the shards of a request partition
 the rows of the unsharded run). `merge_shards` checks that the shards of each kind come from one
 request and cover every unit exactly once, concatenates their rows in unit order and assembles the
-file exactly as a single-machine run does (states, splits, constraint) with the same writer: the
+file exactly as a single-machine run does (states, splits, constraint) with the same writer, copying
+the rows from the shard files a slab at a time (memory does not grow with the file): the
 merged sparse.h5 / dense.h5 are byte-identical to an unsharded run's. The shard format is
 ndiv_data/io/shards.py.
 """
@@ -13,11 +14,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
 from ndiv_data.errors import NdivError
 from ndiv_data.generate import GenerateRequest, assemble_kind, plan_kind
 from ndiv_data.io.shards import ROW_NAMES, check_complete, find_shards, read_shard
+from ndiv_data.io.stream import Rows
 from ndiv_data.io.writer import write_dataset
 
 
@@ -40,7 +40,7 @@ def merge_shards(inputs, out) -> list[Path]:
     written = []
     for kind in expected:
         shards = check_complete(kind, by_kind[kind])
-        rows = {name: np.concatenate([s["rows"][name] for s in shards]) for name in ROW_NAMES}
+        rows = {name: Rows.concat([s["rows"][name] for s in shards]) for name in ROW_NAMES}  # read when written
         plan = plan_kind(req, kind)
         if len(plan.units) != shards[0]["num_units"]:
             raise NdivError(f"{kind}: this ndiv plans {len(plan.units)} work units, "

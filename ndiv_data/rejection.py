@@ -9,7 +9,9 @@ other machines) gives the same rows in the same order.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor
+from itertools import islice
 from dataclasses import dataclass
 from multiprocessing import get_context
 
@@ -20,6 +22,8 @@ from ndiv_data.tasks.base import STREAM_DENSE, STREAM_SPARSE, STREAM_SPLIT, rng_
 BLOCK = 256  # accepted samples per work unit
 VAL_FRACTION = 0.1
 MAX_ROUNDS = 200  # a unit that cannot fill its quota in this many rounds has an (almost) empty region
+MAX_UNITS_PER_CHUNK = 8  # units simulated together in one call: 2,048 rows, ~25 MB with 64 x 64 images
+IN_FLIGHT_PER_WORKER = 3  # chunks per worker submitted ahead of the one being consumed
 
 
 @dataclass(frozen=True)
@@ -121,28 +125,46 @@ def _concat(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def run_parallel(job: Job, units: list[Unit], workers: int = 1, progress=None) -> dict:
-    """run_units over contiguous chunks of `units`, in `workers` processes; `progress(rows)` per chunk."""
+def chunk_units(units: list[Unit], workers: int) -> list[list[Unit]]:
+    """Contiguous chunks of `units`: at least 4 per worker, and at most MAX_UNITS_PER_CHUNK units each,
+    so that a chunk's rows stay small whatever the file's size."""
+    n_chunks = min(len(units), max(max(1, workers) * 4, math.ceil(len(units) / MAX_UNITS_PER_CHUNK)))
+    bounds = np.linspace(0, len(units), n_chunks + 1).round().astype(int)
+    return [units[a:b] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+def iter_parallel(job: Job, units: list[Unit], workers: int = 1, progress=None):
+    """run_units over chunks of `units` in `workers` processes, each chunk's rows yielded in unit order;
+    `progress(rows)` per chunk. At most IN_FLIGHT_PER_WORKER chunks per worker are running or waiting
+    for their turn, so memory holds a bounded number of chunks."""
     if not units:
         raise ValueError("no work units")
-    n_chunks = min(len(units), max(1, workers) * 4)
-    bounds = np.linspace(0, len(units), n_chunks + 1).round().astype(int)
-    chunks = [units[a:b] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    parts = [None] * len(chunks)
+    chunks = chunk_units(units, workers)
     if workers <= 1:
-        for k, chunk in enumerate(chunks):
-            parts[k] = run_units(job, chunk)
+        for chunk in chunks:
+            part = run_units(job, chunk)
             if progress:
                 progress(sum(u.count for u in chunk))
-        return _concat(parts)
+            yield part
+        return
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(run_units, job, chunk): k for k, chunk in enumerate(chunks)}
-        for future in as_completed(futures):
-            k = futures[future]
-            parts[k] = future.result()
+        pending = deque()
+        todo = iter(chunks)
+        for chunk in islice(todo, workers * IN_FLIGHT_PER_WORKER):
+            pending.append((pool.submit(run_units, job, chunk), chunk))
+        while pending:
+            future, chunk = pending.popleft()
+            part = future.result()
+            for more in islice(todo, 1):
+                pending.append((pool.submit(run_units, job, more), more))
             if progress:
-                progress(sum(u.count for u in chunks[k]))
-    return _concat(parts)
+                progress(sum(u.count for u in chunk))
+            yield part
+
+
+def run_parallel(job: Job, units: list[Unit], workers: int = 1, progress=None) -> dict:
+    """Every row of `units` in memory (small requests and tests; files are written from iter_parallel)."""
+    return _concat(list(iter_parallel(job, units, workers, progress)))
 
 
 def make_splits(num_samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

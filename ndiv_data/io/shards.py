@@ -15,12 +15,11 @@ import json
 from pathlib import Path
 
 import h5py
-import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
 from ndiv_data.io.atomic import atomic_write
-from ndiv_data.io.checksums import array_sha256
+from ndiv_data.io.stream import Rows, Segment, dataset_sha256, write_array
 
 SHARD_FORMAT = "1"
 ROW_NAMES = ("action", "state_index", "next_state", "next_image", "component")
@@ -60,15 +59,15 @@ def write_shard(path, kind: str, request: dict, generator: dict, shard: tuple[in
             for name, value in (("shard_index", index), ("shard_count", count),
                                 ("unit_start", start), ("unit_stop", stop), ("num_units", total)):
                 f.attrs[name] = int(value)
-            for name in ROW_NAMES:
-                array = np.asarray(rows[name])
-                dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
-                dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
+            for name in ROW_NAMES:  # ndarrays, or io.stream.Rows (spooled) copied a slab at a time
+                dset, digest = write_array(f, name, rows[name])
+                dset.attrs[schema.CHECKSUM_ATTR] = digest
     return path
 
 
 def read_shard(path) -> dict:
-    """A shard's header and rows, checksums verified; one-line NdivError for anything else."""
+    """A shard's header and its rows as io.stream.Rows (read when copied), every checksum verified by a
+    pass over the file a slab at a time; one-line NdivError for anything else."""
     path = Path(path)
     try:
         with h5py.File(path, "r") as f:
@@ -77,10 +76,10 @@ def read_shard(path) -> dict:
             head = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
             rows = {}
             for name in ROW_NAMES:
-                data = f[name][()]
-                if array_sha256(data) != f[name].attrs[schema.CHECKSUM_ATTR]:
+                dset = f[name]
+                if dataset_sha256(dset) != dset.attrs[schema.CHECKSUM_ATTR]:
                     raise NdivError(f"{path} is corrupt: {name!r} does not match its sha256")
-                rows[name] = data
+                rows[name] = Rows([Segment(path, name, 0, dset.shape[0])], dset.shape[1:], dset.dtype)
     except (OSError, KeyError) as exc:
         raise NdivError(f"{path} is not a readable shard file ({str(exc).splitlines()[0]})") from None
     if str(head["ndiv_shard"]) != SHARD_FORMAT:

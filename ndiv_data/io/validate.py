@@ -13,8 +13,9 @@ import numpy as np
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.io import schema
-from ndiv_data.io.checksums import array_sha256, file_sha256, sidecar_path
+from ndiv_data.io.checksums import file_sha256, sidecar_path
 from ndiv_data.io.reader import DatasetInfo, corrupt, open_h5, read_info
+from ndiv_data.io.stream import dataset_sha256
 
 
 def _check_array(f: h5py.File, path: Path, name: str, dtype: str, rank: int) -> h5py.Dataset:
@@ -26,13 +27,6 @@ def _check_array(f: h5py.File, path: Path, name: str, dtype: str, rank: int) -> 
     if str(dset.dtype) != dtype or dset.ndim != rank:
         raise DatasetError(f"{path}: {name!r} is {dset.dtype} rank {dset.ndim}, expected {dtype} rank {rank}")
     return dset
-
-
-def _read(dset: h5py.Dataset, path: Path) -> np.ndarray:
-    try:
-        return dset[()]
-    except OSError as exc:
-        raise DatasetError(f"{path} is corrupt: {dset.name} fails its HDF5 checksum ({str(exc).splitlines()[0]})") from None
 
 
 def _check_structure(f: h5py.File, path: Path, info: DatasetInfo) -> dict:
@@ -71,30 +65,48 @@ def _check_structure(f: h5py.File, path: Path, info: DatasetInfo) -> dict:
 
 
 def _check_values(f: h5py.File, path: Path, info: DatasetInfo, dsets: dict) -> None:
-    names = [d.name.lstrip("/") for d in _all_datasets(f)]
-    values = {}
-    for name in names:
-        dset = f[name]
-        data = _read(dset, path)
+    """Every array's sha256 (a slab at a time, so memory does not grow with the file), then the values:
+    state_index in range, finite actions and next states inside the action box, splits that partition."""
+    span = info.action_high - info.action_low
+    low, high = info.action_low - 1e-6 * span, info.action_high + 1e-6 * span
+    problems: dict[str, str] = {}  # the first failure of each kind, reported once every sha256 matched
+
+    def note(kind: str, failed: bool, message: str) -> None:
+        if failed:
+            problems.setdefault(kind, f"{path}: {message}")
+
+    def index(s):
+        note("index", s.size and (s.min() < 0 or s.max() >= info.num_states),
+             f"state_index points outside the {info.num_states} states")
+
+    def finite(s):
+        note("finite", not np.all(np.isfinite(s)), "action or next_state holds NaN or inf")
+
+    def action(s):
+        finite(s)
+        note("box", s.size and (np.any(s < low) or np.any(s > high)), "some actions lie outside [action_low, action_high]")
+
+    checks = {"state_index": index, "action": action, "next_state": finite}
+    splits = {}
+    for dset in _all_datasets(f):
+        name = dset.name.lstrip("/")
         stored = dset.attrs.get(schema.CHECKSUM_ATTR)
         if stored is None:
             raise DatasetError(f"{path}: array {name!r} has no sha256 attribute")
-        if array_sha256(data) != (stored.decode() if isinstance(stored, bytes) else stored):
+        check = checks.get(name) if name in dsets else None
+        if name in schema.SPLIT_ARRAYS:
+            check = splits.setdefault(name, []).append
+        try:
+            digest = dataset_sha256(dset, check)
+        except OSError as exc:
+            raise DatasetError(f"{path} is corrupt: {dset.name} fails its HDF5 checksum ({str(exc).splitlines()[0]})") from None
+        if digest != (stored.decode() if isinstance(stored, bytes) else stored):
             raise DatasetError(f"{path} is corrupt: array {name!r} does not match its sha256")
-        if name in dsets and dsets[name].ndim < 4:
-            values[name] = data
-    index = values["state_index"]
-    if index.size and (index.min() < 0 or index.max() >= info.num_states):
-        raise DatasetError(f"{path}: state_index points outside the {info.num_states} states")
-    action = values["action"]
-    if not np.all(np.isfinite(action)) or not np.all(np.isfinite(values["next_state"])):
-        raise DatasetError(f"{path}: action or next_state holds NaN or inf")
-    span = info.action_high - info.action_low
-    if action.size and (np.any(action < info.action_low - 1e-6 * span) or np.any(action > info.action_high + 1e-6 * span)):
-        raise DatasetError(f"{path}: some actions lie outside [action_low, action_high]")
+    for kind in ("index", "finite", "box"):
+        if kind in problems:
+            raise DatasetError(problems[kind])
     if info.kind == "sparse":
-        train, val = values["splits/train"], values["splits/val"]
-        rows = np.concatenate([train, val])
+        rows = np.concatenate([np.concatenate(splits.get(name, [np.zeros(0, np.int64)])) for name in schema.SPLIT_ARRAYS])
         if rows.size != info.num_samples or not np.array_equal(np.sort(rows), np.arange(info.num_samples)):
             raise DatasetError(f"{path}: splits/train and splits/val must partition the rows")
 

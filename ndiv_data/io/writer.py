@@ -15,7 +15,8 @@ import numpy as np
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
 from ndiv_data.io.atomic import atomic_write, write_text_atomic
-from ndiv_data.io.checksums import array_sha256, file_sha256, sidecar_path
+from ndiv_data.io.checksums import file_sha256, sidecar_path
+from ndiv_data.io.stream import write_array
 from ndiv_data.io.validate import validate
 
 
@@ -31,10 +32,9 @@ def _write_h5(path: Path, attrs: dict, arrays: dict, group_attrs: dict) -> None:
     with h5py.File(path, "w") as f:
         for key, value in attrs.items():
             f.attrs[key] = _attr_value(key, value)
-        for name in sorted(arrays):
-            array = np.asarray(arrays[name])
-            dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
-            dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
+        for name in sorted(arrays):  # ndarrays, or io.stream.Rows copied a slab at a time
+            dset, digest = write_array(f, name, arrays[name])  # the previous dataset closes here
+            dset.attrs[schema.CHECKSUM_ATTR] = digest
         for group, values in group_attrs.items():
             grp = f.require_group(group)
             for key, value in values.items():
@@ -52,7 +52,8 @@ def features(arrays: dict, attrs: dict) -> dict:
         "state_index": "row of states/*",
     }
     return {
-        name: {"shape": list(np.shape(a)), "dtype": str(np.asarray(a).dtype), "units": units.get(name)}
+        name: {"shape": list(np.shape(a)), "dtype": str(a.dtype if hasattr(a, "dtype") else np.asarray(a).dtype),
+               "units": units.get(name)}
         for name, a in sorted(arrays.items())
     }
 
