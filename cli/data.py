@@ -114,7 +114,7 @@ def card(
 ) -> None:
     """Write the folder's Croissant 1.1 card (croissant.json): metadata, each file with its sha256, and
     RecordSets over the folder's Parquet export."""
-    from ndiv_data.io.card import write_card
+    from ndiv_data.export.croissant import write_card
 
     console.print(f"wrote {write_card(path, export=export)}")
 

@@ -97,6 +97,14 @@ def test_reference_validator_accepts_the_card(folder):
     assert not metadata.ctx.issues.errors
 
 
+def card_with_records(folder):
+    """`ndiv-data card FOLDER`: the Parquet export brought up to date, then the card with RecordSets over it."""
+    pytest.importorskip("pyarrow", reason="the `loaders` test extra installs pyarrow")
+    from ndiv_data.export.croissant import write_card as write
+
+    return write(folder)
+
+
 def records(card_file, name: str) -> dict:
     """Every record of a RecordSet, as mlcroissant yields them, gathered into columns (images as arrays)."""
     import numpy as np
@@ -117,7 +125,7 @@ def test_the_card_loads_the_rows_with_mlcroissant(folder):
     from tests.h5_rows import assert_rows_equal, h5_rows
 
     pytest.importorskip("pyarrow", reason="the `loaders` test extra installs pyarrow")
-    card_file = write_card(folder, export=True)
+    card_file = card_with_records(folder)
     card = json.loads(card_file.read_text())
     assert [r["name"] for r in card["recordSet"]] == ["dense", "sparse"]
     objects = {o["contentUrl"]: o for o in card["distribution"] if o["@type"] == "cr:FileObject"}
@@ -143,7 +151,7 @@ def test_the_card_loads_the_rows_with_mlcroissant(folder):
 def test_the_card_with_recordsets_passes_the_reference_validator(folder):
     mlc = pytest.importorskip("mlcroissant", reason="the `loaders` test extra installs mlcroissant")
     pytest.importorskip("pyarrow", reason="the `loaders` test extra installs pyarrow")
-    write_card(folder, export=True)
+    card_with_records(folder)
     done = subprocess.run([sys.executable, "-m", "mlcroissant.scripts.validate", "--jsonld", str(folder / CARD_NAME)],
                           capture_output=True, text=True)
     assert done.returncode == 0 and "error" not in done.stdout.lower(), done.stdout + done.stderr
@@ -155,7 +163,10 @@ def test_a_stale_export_is_refused_then_refreshed(folder):
     from ndiv_data.export import export
 
     export(folder / "sparse.h5", "parquet", folder / "parquet")  # only the sparse file: dense.h5 is missing from it
+    from ndiv_data.export.croissant import parquet_parts
+
     with pytest.raises(DatasetError, match="does not hold the current dense.h5"):
-        build_card(folder)
-    card = json.loads(write_card(folder, export=True).read_text())
+        build_card(folder, describe=parquet_parts)
+    assert build_card(folder)["recordSet"] == []  # the HDF5 card alone knows nothing of the export
+    card = json.loads(card_with_records(folder).read_text())
     assert [r["name"] for r in card["recordSet"]] == ["dense", "sparse"]

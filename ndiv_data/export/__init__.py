@@ -2,7 +2,8 @@
 
 `parquet`: a Hugging Face-ready folder (hf_parquet.py); `lerobot`: the LeRobotDataset v3 layout
 (lerobot.py). Both read the rows through rows.py in bounded batches and write Parquet through
-arrow.py, into a folder that is renamed into place only when complete (folder.py).
+arrow.py, into a folder that is renamed into place only when complete (folder.py). croissant.py
+describes the Parquet export to the folder's Croissant card (`ndiv-data card`).
 """
 from __future__ import annotations
 
@@ -32,17 +33,3 @@ def export(path, fmt: str, out=None, **options) -> Path:
 
     return export_lerobot(path, out, **options)
 
-
-def refresh_parquet(path) -> Path | None:
-    """Bring the Parquet export of a dataset folder (FOLDER/parquet) up to date: write it when it is
-    absent or does not hold the current version of every dataset file; return it when written."""
-    from ndiv_data.export.croissant import PARQUET_DIR, stale_sources
-    from ndiv_data.io.checksums import file_sha256
-
-    path = Path(path)
-    folder = path.parent if path.is_file() else path
-    digests = {f.name: file_sha256(f) for f in sorted(folder.glob("*.h5"))
-               if not f.name.startswith(".") and ".shard-" not in f.name}
-    if digests and not stale_sources(folder, digests):
-        return None
-    return export(folder, "parquet", folder / PARQUET_DIR)

@@ -1,4 +1,4 @@
-"""The Croissant RecordSets of a folder's Parquet export, for the card of the folder (io/card.py).
+"""The Croissant RecordSets of a folder's Parquet export, for the card of the folder (io/card.py builds it).
 
 Croissant readers cannot extract arrays from HDF5 files, but they read Parquet. When the dataset
 folder holds an up-to-date Parquet export (FOLDER/parquet, from `ndiv-data export FOLDER --to parquet`),
@@ -13,6 +13,8 @@ from pathlib import Path
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.export.columns import COLUMNS
+from ndiv_data.io.card import build_card, card_path, file_object
+from ndiv_data.io.atomic import write_text_atomic
 
 PARQUET_DIR = "parquet"
 PARQUET_MIME = "application/x-parquet"
@@ -55,16 +57,26 @@ def _field(config: str, name: str, source: dict, info: dict, description: str) -
     return field | {"source": source}
 
 
-def parquet_parts(folder: Path, infos: dict) -> tuple[list[dict], list[dict]]:
-    """(FileSets, RecordSets) of the folder's Parquet export; ([], []) when it has none.
+def parquet_parts(folder: Path, infos: dict, digests: dict) -> tuple[list[dict], list[dict]]:
+    """(distribution entries, RecordSets) of the folder's Parquet export, for io/card.py's build_card;
+    ([], []) when the folder has none.
 
-    `infos`: file name -> DatasetInfo of the folder's dataset files (validated by the card). An export
-    that does not hold exactly their current versions is an error: a card never describes stale rows.
+    `infos`, `digests`: file name -> DatasetInfo and -> sha256 of the folder's dataset files (validated
+    by the card). An export that does not hold exactly their current versions is an error: a card
+    never describes stale rows.
     """
+    folder = Path(folder)
     body = read_manifest(folder)
     if body is None:
         return [], []
-    file_sets, record_sets = [], []
+    stale = stale_sources(folder, digests)
+    if stale:
+        raise DatasetError(f"{folder}/{PARQUET_DIR} does not hold the current {', '.join(stale)}: "
+                           f"rerun `ndiv-data export {folder} --to parquet`, or `ndiv-data card {folder}`")
+    manifest = file_object(folder / PARQUET_DIR / MANIFEST, "application/json",
+                           "the Parquet export's manifest: each source file's sha256 and ndiv's version")
+    name = f"{PARQUET_DIR}/{MANIFEST}"
+    file_sets, record_sets = [manifest | {"@id": name, "name": name, "contentUrl": name}], []
     for src in body["sources"]:
         config, info = Path(src["file"]).stem, infos.get(src["file"])
         if info is None:
@@ -86,3 +98,28 @@ def parquet_parts(folder: Path, infos: dict) -> tuple[list[dict], list[dict]]:
                             "description": f"the rows of {src['file']} ({info.kind}, task {info.task})",
                             "field": fields})
     return file_sets, record_sets
+
+
+def refresh_parquet(path) -> Path | None:
+    """Bring the Parquet export of a dataset folder (FOLDER/parquet) up to date: write it when it is
+    absent or does not hold the current version of every dataset file; return it when written."""
+    from ndiv_data.export import export
+    from ndiv_data.io.checksums import file_sha256
+
+    path = Path(path)
+    folder = path.parent if path.is_file() else path
+    digests = {f.name: file_sha256(f) for f in sorted(folder.glob("*.h5"))
+               if not f.name.startswith(".") and ".shard-" not in f.name}
+    if digests and not stale_sources(folder, digests):
+        return None
+    return export(folder, "parquet", folder / PARQUET_DIR)
+
+
+def write_card(path, export: bool = True) -> Path:
+    """`ndiv-data card`: the folder's card with RecordSets over its Parquet export, which `export` first
+    brings up to date (written when absent or stale); without `export`, an export present is described
+    if current. Returns the card's path."""
+    if export:
+        refresh_parquet(path)
+    card = build_card(path, describe=parquet_parts)
+    return write_text_atomic(card_path(path), json.dumps(card, indent=2) + "\n")

@@ -4,9 +4,9 @@ The card is `croissant.json` beside the files and their sidecar JSONs. It descri
 dataset file of the folder (each validated first, so a card never vouches for a bad file) and lists
 the arrays with their shapes and units under `variableMeasured` (specs/dataset.md has the layout).
 Croissant RecordSets can only extract fields from CSV, JSON, Parquet, images and the like, not from
-arrays inside an HDF5 file: the RecordSets describe the folder's Parquet export (FOLDER/parquet,
-ndiv_data/export/croissant.py), which `write_card(..., export=True)` (`ndiv-data card`) brings up to
-date first. Without an export the card has no RecordSet.
+arrays inside an HDF5 file: `build_card(..., describe=...)` takes the RecordSets (and the files they
+read) from a describer, ndiv_data/export/croissant.py's for the folder's Parquet export, which
+`ndiv-data card` brings up to date first. Without one the card has no RecordSet.
 """
 from __future__ import annotations
 
@@ -17,7 +17,6 @@ from pathlib import Path
 
 from ndiv_data import __version__
 from ndiv_data.errors import DatasetError
-from ndiv_data.export.croissant import MANIFEST, PARQUET_DIR, parquet_parts, read_manifest, stale_sources
 from ndiv_data.io import schema
 from ndiv_data.io.atomic import write_text_atomic
 from ndiv_data.io.checksums import file_sha256, sidecar_path
@@ -92,7 +91,7 @@ def card_path(path) -> Path:
     return (path if path.is_dir() else path.parent) / CARD_NAME
 
 
-def _file_object(path: Path, encoding: str, description: str) -> dict:
+def file_object(path: Path, encoding: str, description: str) -> dict:
     return {
         "@type": "cr:FileObject",
         "@id": path.name,
@@ -129,8 +128,13 @@ def _dataset_files(path: Path) -> list[Path]:
     return files
 
 
-def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -> dict:
-    """The card of the folder `path` (or of the folder of the dataset file `path`), as a dict."""
+def build_card(path, license_url: str = "https://opensource.org/licenses/MIT", describe=None) -> dict:
+    """The card of the folder `path` (or of the folder of the dataset file `path`), as a dict.
+
+    `describe(folder, infos, digests)` -> (distribution entries, RecordSets), given file name ->
+    DatasetInfo and file name -> sha256 of the folder's dataset files: the card's RecordSets and the
+    files they read (none without it).
+    """
     path = Path(path)
     files = _dataset_files(path.parent if path.is_file() else path)
     infos = [validate(f) for f in files]  # deep, with the sidecar: one DatasetError line if any is bad
@@ -138,22 +142,12 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
     distribution, variables = [], []
     for f, info in zip(files, infos):
         what = f"ndiv {info.kind} file of task {info.task!r}: {info.num_samples} rows over {info.num_states} states"
-        distribution.append(_file_object(f, HDF5_MIME, f"{what} (schema {schema.SCHEMA_NAME} {info.schema_version})"))
-        distribution.append(_file_object(sidecar_path(f), "application/json", f"sidecar metadata of {f.name}"))
+        distribution.append(file_object(f, HDF5_MIME, f"{what} (schema {schema.SCHEMA_NAME} {info.schema_version})"))
+        distribution.append(file_object(sidecar_path(f), "application/json", f"sidecar metadata of {f.name}"))
         variables += _variables(f)
-    folder = files[0].parent
-    stale = stale_sources(folder, {o["contentUrl"]: o["sha256"] for o in distribution if o["encodingFormat"] == HDF5_MIME})
-    file_sets, record_sets = parquet_parts(folder, {f.name: i for f, i in zip(files, infos)}) if not stale else ([], [])
-    if stale and read_manifest(folder) is not None:
-        raise DatasetError(f"{folder}/{PARQUET_DIR} does not hold the current {', '.join(stale)}: "
-                           f"rerun `ndiv-data export {folder} --to parquet`, or `ndiv-data card {folder}`")
-    if file_sets:
-        manifest = folder / PARQUET_DIR / MANIFEST
-        distribution.append(_file_object(manifest, "application/json", "the Parquet export's manifest: "
-                                         "each source file's sha256 and ndiv's version") | {
-                                         "@id": f"{PARQUET_DIR}/{MANIFEST}", "name": f"{PARQUET_DIR}/{MANIFEST}",
-                                         "contentUrl": f"{PARQUET_DIR}/{MANIFEST}"})
-    distribution += file_sets
+    digests = {o["contentUrl"]: o["sha256"] for o in distribution if o["encodingFormat"] == HDF5_MIME}
+    extra, record_sets = describe(files[0].parent, {f.name: i for f, i in zip(files, infos)}, digests) if describe else ([], [])
+    distribution += extra
     first = infos[0]
     return {
         "@context": CONTEXT,
@@ -177,16 +171,8 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
     }
 
 
-def write_card(path, export: bool = False, **kwargs) -> Path:
-    """Write the card beside the files, atomically; return its path.
-
-    With `export`, first bring the folder's Parquet export up to date (written when absent or stale),
-    so that the card carries RecordSets.
-    """
-    if export:
-        from ndiv_data.export import refresh_parquet
-
-        refresh_parquet(path)
+def write_card(path, **kwargs) -> Path:
+    """Write the card beside the files, atomically; return its path (keyword arguments: build_card's)."""
     card = build_card(path, **kwargs)
     return write_text_atomic(card_path(path), json.dumps(card, indent=2) + "\n")
 
