@@ -118,7 +118,16 @@ class Stats:
     def update(self, name: str, values: np.ndarray) -> None:
         """`values`: (frames, ...) with the statistic's axis last (dimension or channel)."""
         x = np.asarray(values, np.float64).reshape(-1, np.shape(values)[-1])
-        part = [x.min(axis=0), x.max(axis=0), x.sum(axis=0), (x * x).sum(axis=0), x.shape[0], len(values)]
+        self._merge(name, [x.min(axis=0), x.max(axis=0), x.sum(axis=0), (x * x).sum(axis=0), x.shape[0], len(values)])
+
+    def update_pixels(self, name: str, pixels: np.ndarray) -> None:
+        """Images (frames, H, W, 3) uint8: sums in integers (exact), per channel, scaled to [0, 1]."""
+        x = pixels.reshape(-1, 3)
+        squares = np.square(x, dtype=np.uint16)  # 255^2 fits
+        self._merge(name, [x.min(axis=0) / 255.0, x.max(axis=0) / 255.0, x.sum(axis=0, dtype=np.int64) / 255.0,
+                           squares.sum(axis=0, dtype=np.int64) / 255.0**2, x.shape[0], len(pixels)])
+
+    def _merge(self, name: str, part: list) -> None:
         old = self.sums.get(name)
         self.sums[name] = part if old is None else [np.minimum(old[0], part[0]), np.maximum(old[1], part[1]),
                                                      *(a + b for a, b in zip(old[2:], part[2:]))]
@@ -127,7 +136,7 @@ class Stats:
         """One batch of frames; `pixels`: its images as uint8 (frames, H, W, 3)."""
         for name, value in frame.items():
             if name == "observation.image":
-                self.update(name, pixels / 255.0)
+                self.update_pixels(name, pixels)
             else:
                 value = np.asarray(value)
                 self.update(name, value.reshape(len(value), -1))
