@@ -112,12 +112,6 @@ def main() -> None:
             results[f"generate_{rows}"] = step | {"rows": rows, "dense_h5_mb": round(size / 1e6, 1)}
             print(f"generate rope, dense {rows:>7} rows: peak RSS {step['peak_rss_mb']:7.1f} MB, "
                   f"{step['seconds']:6.0f} s, dense.h5 {size / 1e6:.0f} MB", flush=True)
-            for fmt in ("parquet", "lerobot"):
-                step = run(EXPORT, tmp / label / "dense.h5", fmt, tmp / label / fmt)
-                results[f"export_{fmt}_{rows}"] = step
-                print(f"export {fmt:8s} dense {rows:>7} rows: peak RSS {step['peak_rss_mb']:7.1f} MB, "
-                      f"{step['seconds']:6.0f} s", flush=True)
-                shutil.rmtree(tmp / label / fmt)
         large_rows = args.large_states * REQUEST["dense_n"]
         started = time.time()
         run(CUT, tmp / "large", tmp / "shards", args.large_states, args.shards, request)
@@ -128,6 +122,15 @@ def main() -> None:
         print(f"merge {args.shards} shards of the {large_rows}-row request: peak RSS {step['peak_rss_mb']:7.1f} MB, "
               f"{step['seconds']:6.0f} s (cutting them {time.time() - started - step['seconds']:.0f} s); "
               f"byte-identical to the generated files: {same}", flush=True)
+        shutil.rmtree(tmp / "shards")
+        for label, states in (("small", args.small_states), ("large", args.large_states)):
+            rows = states * REQUEST["dense_n"]
+            for fmt in ("parquet", "lerobot"):
+                step = run(EXPORT, tmp / label / "dense.h5", fmt, tmp / label / fmt)
+                results[f"export_{fmt}_{rows}"] = step
+                print(f"export {fmt:8s} dense {rows:>7} rows: peak RSS {step['peak_rss_mb']:7.1f} MB, "
+                      f"{step['seconds']:6.0f} s", flush=True)
+                shutil.rmtree(tmp / label / fmt)
     small_rows = args.small_states * REQUEST["dense_n"]
     for step in ("generate", "export_parquet", "export_lerobot"):
         small, large = results[f"{step}_{small_rows}"]["peak_rss_mb"], results[f"{step}_{large_rows}"]["peak_rss_mb"]
