@@ -114,6 +114,8 @@ class Stats:
 
     def __init__(self):
         self.sums: dict[str, list] = {}
+        self.histograms: dict[str, np.ndarray] = {}  # images: (3, 256) counts per channel
+        self.frames: dict[str, int] = {}
 
     def update(self, name: str, values: np.ndarray) -> None:
         """`values`: (frames, ...) with the statistic's axis last (dimension or channel)."""
@@ -121,11 +123,12 @@ class Stats:
         self._merge(name, [x.min(axis=0), x.max(axis=0), x.sum(axis=0), (x * x).sum(axis=0), x.shape[0], len(values)])
 
     def update_pixels(self, name: str, pixels: np.ndarray) -> None:
-        """Images (frames, H, W, 3) uint8: sums in integers (exact), per channel, scaled to [0, 1]."""
-        x = pixels.reshape(-1, 3)
-        squares = np.square(x, dtype=np.uint16)  # 255^2 fits
-        self._merge(name, [x.min(axis=0) / 255.0, x.max(axis=0) / 255.0, x.sum(axis=0, dtype=np.int64) / 255.0,
-                           squares.sum(axis=0, dtype=np.int64) / 255.0**2, x.shape[0], len(pixels)])
+        """Images (frames, H, W, 3) uint8: a histogram of each channel's 256 values, from which the
+        statistics follow exactly (scaled to [0, 1])."""
+        channels = pixels.reshape(-1, 3).T
+        hist = np.stack([np.bincount(c, minlength=256) for c in channels]).astype(np.int64)
+        self.histograms[name] = self.histograms.get(name, 0) + hist
+        self.frames[name] = self.frames.get(name, 0) + len(pixels)
 
     def _merge(self, name: str, part: list) -> None:
         old = self.sums.get(name)
@@ -142,6 +145,12 @@ class Stats:
                 self.update(name, value.reshape(len(value), -1))
 
     def result(self) -> dict:
+        values = np.arange(256) / 255.0
+        for name, hist in self.histograms.items():
+            seen = hist > 0
+            low = np.array([values[row].min() for row in seen])
+            high = np.array([values[row].max() for row in seen])
+            self.sums[name] = [low, high, hist @ values, hist @ (values * values), hist.sum(axis=1)[0], self.frames[name]]
         out = {}
         for name, (low, high, total, squares, elements, frames) in self.sums.items():
             mean = total / elements
