@@ -1,10 +1,12 @@
 """Croissant 1.1 cards (JSON-LD): a dataset folder's metadata and one FileObject per file with sha256.
 
 The card is `croissant.json` beside the files and their sidecar JSONs. It describes every ndiv
-dataset file of the folder (each validated first, so a card never vouches for a bad file).
-Croissant RecordSets can only extract fields from CSV, JSON, Parquet, images and the like: it
-has no way to address arrays inside an HDF5 file, so the card carries no RecordSet and lists the
-arrays with their shapes and units under `variableMeasured` instead (specs/dataset.md has the layout).
+dataset file of the folder (each validated first, so a card never vouches for a bad file) and lists
+the arrays with their shapes and units under `variableMeasured` (specs/dataset.md has the layout).
+Croissant RecordSets can only extract fields from CSV, JSON, Parquet, images and the like, not from
+arrays inside an HDF5 file: `build_card(..., describe=...)` takes the RecordSets (and the files they
+read) from a describer, ndiv_data/export/croissant.py's for the folder's Parquet export, which
+`ndiv-data card` brings up to date first. Without one the card has no RecordSet.
 """
 from __future__ import annotations
 
@@ -77,6 +79,10 @@ NO_RECORDSET = (
     "Croissant 1.1 RecordSets cannot extract arrays from HDF5 files, so this card has none; the arrays "
     "are listed in variableMeasured and read with h5py or the ndiv loaders (docs/loading.md)."
 )
+WITH_RECORDSETS = (
+    "The HDF5 arrays are listed in variableMeasured; the RecordSets (one per file) read the same rows from "
+    "the folder's Parquet export (parquet/, images as PNG), which Croissant readers can load."
+)
 
 
 def card_path(path) -> Path:
@@ -85,7 +91,7 @@ def card_path(path) -> Path:
     return (path if path.is_dir() else path.parent) / CARD_NAME
 
 
-def _file_object(path: Path, encoding: str, description: str) -> dict:
+def file_object(path: Path, encoding: str, description: str) -> dict:
     return {
         "@type": "cr:FileObject",
         "@id": path.name,
@@ -122,8 +128,13 @@ def _dataset_files(path: Path) -> list[Path]:
     return files
 
 
-def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -> dict:
-    """The card of the folder `path` (or of the folder of the dataset file `path`), as a dict."""
+def build_card(path, license_url: str = "https://opensource.org/licenses/MIT", describe=None) -> dict:
+    """The card of the folder `path` (or of the folder of the dataset file `path`), as a dict.
+
+    `describe(folder, infos, digests)` -> (distribution entries, RecordSets), given file name ->
+    DatasetInfo and file name -> sha256 of the folder's dataset files: the card's RecordSets and the
+    files they read (none without it).
+    """
     path = Path(path)
     files = _dataset_files(path.parent if path.is_file() else path)
     infos = [validate(f) for f in files]  # deep, with the sidecar: one DatasetError line if any is bad
@@ -131,9 +142,12 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
     distribution, variables = [], []
     for f, info in zip(files, infos):
         what = f"ndiv {info.kind} file of task {info.task!r}: {info.num_samples} rows over {info.num_states} states"
-        distribution.append(_file_object(f, HDF5_MIME, f"{what} (schema {schema.SCHEMA_NAME} {info.schema_version})"))
-        distribution.append(_file_object(sidecar_path(f), "application/json", f"sidecar metadata of {f.name}"))
+        distribution.append(file_object(f, HDF5_MIME, f"{what} (schema {schema.SCHEMA_NAME} {info.schema_version})"))
+        distribution.append(file_object(sidecar_path(f), "application/json", f"sidecar metadata of {f.name}"))
         variables += _variables(f)
+    digests = {o["contentUrl"]: o["sha256"] for o in distribution if o["encodingFormat"] == HDF5_MIME}
+    extra, record_sets = describe(files[0].parent, {f.name: i for f, i in zip(files, infos)}, digests) if describe else ([], [])
+    distribution += extra
     first = infos[0]
     return {
         "@context": CONTEXT,
@@ -143,7 +157,7 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
         "description": (
             f"Simulated physical manipulations ({', '.join(tasks)}) for learning a hidden action space "
             "from few observations: per row a state, an action and the simulated outcome (state and image); "
-            "dense files add the hidden valid set. " + NO_RECORDSET
+            "dense files add the hidden valid set. " + (WITH_RECORDSETS if record_sets else NO_RECORDSET)
         ),
         "license": license_url,
         "version": schema.SCHEMA_VERSION,
@@ -153,12 +167,12 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT") -
         "sdVersion": __version__,
         "distribution": distribution,
         "variableMeasured": variables,
-        "recordSet": [],
+        "recordSet": record_sets,
     }
 
 
 def write_card(path, **kwargs) -> Path:
-    """Write the card beside the files, atomically; return its path."""
+    """Write the card beside the files, atomically; return its path (keyword arguments: build_card's)."""
     card = build_card(path, **kwargs)
     return write_text_atomic(card_path(path), json.dumps(card, indent=2) + "\n")
 

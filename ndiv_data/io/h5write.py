@@ -6,7 +6,7 @@ memory (the `core` driver, no backing store) keeps HDF5 away from the disk; the 
 are then checked against the free space and written by io/atomic.py, where a full disk is one
 NdivError line and leaves nothing behind. The image is byte for byte what HDF5 writes to a file
 (the same library, the same calls), so files stay byte-identical run to run. The cost is the
-file's size in memory for a moment, next to arrays the writers already hold in memory.
+compressed file's size in memory for a moment; the rows themselves stream in (io/stream.py).
 """
 from __future__ import annotations
 
