@@ -188,7 +188,8 @@ def main(argv=None) -> int:
 
 def verdict(table: dict, task: str, cfg: dict) -> list[str]:
     """Three lines on the quick run's table: ndiv's modes and validity against the baselines', the
-    comparisons on JSD, SW and coverage, and where the full-length results are."""
+    comparisons on JSD, SW and coverage with the `train` replay reference beside them, and where the
+    full-length results are."""
     rows = table[task]
     names = {"ndiv": "ndiv", "vae": "cVAE", "gan": "cGAN"}
     present = [m for m in names if m in rows]
@@ -202,9 +203,12 @@ def verdict(table: dict, task: str, cfg: dict) -> list[str]:
     lines = ["verdict: " + "; ".join(f"{names[m]} {modes(m)}" for m in present)]
     better = {"jsd": lambda a, b: a < b, "sw": lambda a, b: a < b, "coverage": lambda a, b: a > b}
     ahead = [k for k, wins in better.items() if all(wins(mean("ndiv", k), mean(m, k)) for m in present if m != "ndiv")]
-    cells = ", ".join(f"{k} " + " / ".join(f"{mean(m, k):.3f}" for m in present) for k in better)
-    lines.append(f"         {cells} ({' / '.join(names[m] for m in present)}): ndiv is ahead of both baselines on "
-                 + (", ".join(ahead) if ahead else "none of them"))
+    shown = present + (["train"] if "train" in rows else [])
+    cells = ", ".join(f"{k} " + " / ".join(f"{mean(m, k):.3f}" for m in shown) for k in better)
+    replay = [k for k in better if "train" in rows and better[k](mean("ndiv", k), mean("train", k))]
+    lines.append(f"         {cells} ({' / '.join(names.get(m, 'train replay') for m in shown)}): ndiv is ahead of "
+                 f"both baselines on {', '.join(ahead) or 'none of them'}"
+                 + (f"; of the train replay on {', '.join(replay) or 'none of them'}" if "train" in rows else ""))
     steps = f"{cfg['steps']}-step fits" if cfg["steps"] else "the presets' fits"
     lines.append(f"         {steps} of seed(s) {cfg['seeds']}, one task; the full results (3 seeds, ball, rope and "
                  "roller, against the strongest reference rows): docs/results.md")

@@ -27,7 +27,7 @@ from ndiv_data.errors import NdivError
 from ndiv_data.io.signals import deferred_signals
 
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
-TEMP_PATTERN = re.compile(r"^\..+\.tmp-(\d+)$")
+TEMP_PATTERN = re.compile(r"^\..+\.(?:tmp|rows)-(\d+)$")  # atomic temporaries and row spools (io/stream.py)
 SPACE_MARGIN = 1 << 20  # bytes kept free beyond a file's size: the folder entry, the sidecar
 
 
@@ -51,7 +51,7 @@ def pid_alive(pid: int) -> bool:
 
 
 def sweep_stale_temps(folder: Path) -> list[Path]:
-    """Remove the `.NAME.tmp-PID` files in `folder` whose process is gone; return what was removed."""
+    """Remove the `.NAME.tmp-PID` (and `.NAME.rows-PID`) files in `folder` whose process is gone; return them."""
     removed = []
     try:
         entries = list(Path(folder).iterdir())

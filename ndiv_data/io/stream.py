@@ -6,12 +6,14 @@ io/schema.py and returns its sha256, computed as the slabs go by. Slabs are whol
 written in increasing order, so the file holds the same bytes as one write of the whole array, as
 long as the writer closes each dataset when it always has (after the next array's data, before that
 array's attribute: the order in which datasets flush their chunk caches is part of the file's layout). `Spool` is a scratch
-file beside a target that receives sampled rows as they come, for `write_array` to copy;
+file beside a target (zlib blocks, plain Python I/O) that receives sampled rows as they come, for
+`write_array` to copy;
 `dataset_sha256` reads a stored array back a slab at a time.
 """
 from __future__ import annotations
 
 import hashlib
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +24,6 @@ from ndiv_data.io import schema
 from ndiv_data.io.checksums import array_sha256
 
 SLAB_BYTES = 8 << 20  # about this much of an array is in memory at a time
-SPOOL_ROWS_PER_CHUNK = 64
 
 
 def slab_rows(shape: tuple, dtype, chunk_rows: int = 1) -> int:
@@ -33,16 +34,45 @@ def slab_rows(shape: tuple, dtype, chunk_rows: int = 1) -> int:
 
 @dataclass(frozen=True)
 class Segment:
+    """Rows start..stop of the array `name` in the HDF5 file `path` (a shard file, a test's file)."""
+
     path: Path
     name: str
     start: int
     stop: int
 
+    def pieces(self, rows: int):
+        """The segment's rows in order, at most `rows` at a time."""
+        with h5py.File(self.path, "r") as f:
+            dset = f[self.name]
+            for at in range(self.start, self.stop, rows):
+                yield dset[at:min(at + rows, self.stop)]
+
+
+@dataclass(frozen=True)
+class SpoolSegment:
+    """Rows start..stop of a spool's array: zlib blocks `blocks` ((offset, bytes, rows), in order) of
+    the plain file `path`, decoded one block at a time."""
+
+    path: Path
+    blocks: tuple
+    tail: tuple
+    dtype: object
+    start: int
+    stop: int
+
+    def pieces(self, rows: int):
+        with open(self.path, "rb") as handle:
+            for offset, size, count in self.blocks:
+                handle.seek(offset)
+                data = zlib.decompress(handle.read(size))
+                yield np.frombuffer(data, self.dtype).reshape(count, *self.tail)
+
 
 class Rows:
     """A row array stored elsewhere: `segments` (file, array, row range) concatenated in order."""
 
-    def __init__(self, segments: list[Segment], tail: tuple, dtype):
+    def __init__(self, segments: list, tail: tuple, dtype):
         self.segments, self.tail, self.dtype = list(segments), tuple(tail), np.dtype(dtype)
         self.shape = (sum(s.stop - s.start for s in self.segments), *self.tail)
         self.ndim = len(self.shape)
@@ -58,12 +88,11 @@ class Rows:
         """Consecutive pieces of exactly `rows` rows (the last one shorter), read a segment at a time."""
         pending, have = [], 0
         for seg in self.segments:
-            with h5py.File(seg.path, "r") as f:
-                dset, at = f[seg.name], seg.start
-                while at < seg.stop:
-                    take = min(seg.stop - at, rows - have)
-                    pending.append(dset[at:at + take])
-                    have, at = have + take, at + take
+            for piece in seg.pieces(rows):
+                while len(piece):
+                    take = min(len(piece), rows - have)
+                    pending.append(piece[:take])
+                    piece, have = piece[take:], have + take
                     if have == rows:
                         yield pending[0] if len(pending) == 1 else np.concatenate(pending)
                         pending, have = [], 0
@@ -123,40 +152,41 @@ def dataset_sha256(dset: h5py.Dataset, each=None) -> str:
 
 
 class Spool:
-    """A scratch HDF5 file of row arrays, allocated at full size and filled in order by `append`.
+    """A scratch file of row arrays beside the file it feeds, filled in order by `append`.
 
-    `specs`: name -> (per-row shape, dtype). It lies beside the file it feeds (hidden, removed by
-    `close`, and by the next run if a killed one left it), so it never crosses a filesystem.
+    Each appended chunk of each array is one zlib block (level 1) written with plain Python I/O, so a
+    full disk is an OSError like any other write (an HDF5 scratch file can crash its C library there).
+    `specs`: name -> (per-row shape, dtype). The file is hidden, removed by `close`, and by the next run
+    if a killed one left it; it lies beside its target, so it never crosses a filesystem.
     """
 
     def __init__(self, path, total: int, specs: dict):
         self.path, self.total, self.specs, self.filled = Path(path), int(total), dict(specs), 0
         self.path.unlink(missing_ok=True)
-        self.file = h5py.File(self.path, "w")
-        for name, (tail, dtype) in self.specs.items():
-            shape = (self.total, *tail)
-            chunks = (min(self.total, SPOOL_ROWS_PER_CHUNK), *tail) if self.total else None
-            self.file.create_dataset(name, shape=shape, dtype=dtype, chunks=chunks,
-                                     compression="lzf" if self.total else None)
+        self.handle = open(self.path, "wb")
+        self.blocks = {name: [] for name in self.specs}
 
     def append(self, part: dict) -> None:
         rows = len(next(iter(part.values())))
-        for name in self.specs:
-            self.file[name][self.filled:self.filled + rows] = part[name]
+        for name, (tail, dtype) in self.specs.items():
+            blob = zlib.compress(np.ascontiguousarray(part[name], dtype=dtype).tobytes(), 1)
+            self.blocks[name].append((self.handle.tell(), len(blob), rows))
+            self.handle.write(blob)
         self.filled += rows
 
     def rows(self) -> dict:
         """name -> Rows over the spool; the spool must be full."""
         if self.filled != self.total:
             raise RuntimeError(f"spool holds {self.filled} of {self.total} rows")
-        if self.file:
-            self.file.close()  # complete: from here on it is only read
-            self.file = None
-        return {name: Rows([Segment(self.path, name, 0, self.total)], tail, dtype)
+        if self.handle:
+            self.handle.close()  # complete: from here on it is only read
+            self.handle = None
+        return {name: Rows([SpoolSegment(self.path, tuple(self.blocks[name]), tuple(tail), np.dtype(dtype), 0,
+                                         self.total)], tail, dtype)
                 for name, (tail, dtype) in self.specs.items()}
 
     def close(self) -> None:
-        if self.file:
-            self.file.close()
-            self.file = None
+        if self.handle:
+            self.handle.close()
+            self.handle = None
         self.path.unlink(missing_ok=True)
