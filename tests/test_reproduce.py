@@ -49,4 +49,5 @@ def test_presets_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
     assert picked == {"vae": ("ball/vae", 32, 2), "ndiv": ("ball/ndiv", 512, 2), "ndiv+codes": ("ball/ndiv+codes", 512, 2),
                       "msgan": ("none", 32, 2), "quick": ("none", 32, 2)}  # --steps beats every preset's
     assert (config["ndiv+codes"]["latent_codes"], config["ndiv+codes"]["ndiv_lambda"]) == (8, 40.0)
-    assert rep.FULL["presets"] and not rep.QUICK["presets"]
+    assert rep.FULL["presets"] and rep.QUICK["presets"]  # the quick run starts from the presets too
+    assert rep.QUICK["quick_configs"] and not rep.FULL["quick_configs"]
