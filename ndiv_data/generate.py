@@ -20,6 +20,7 @@ import numpy as np
 from ndiv_data.constraints import stack_params
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
+from ndiv_data.io.atomic import check_writable_folder
 from ndiv_data.io.card import refresh_card
 from ndiv_data.io.commit import dataset_transaction
 from ndiv_data.io.pairing import request_id
@@ -129,18 +130,6 @@ def seen_states_note(req: GenerateRequest) -> str | None:
         return (f"note: --seen-states ignored: {req.task} has one fixed state, which dense.h5 already holds "
                 "(it is the training state)")
     return None
-
-
-def check_writable_folder(folder: Path) -> None:
-    """Create `folder` if needed and make sure files can be written there, before any work starts."""
-    if folder.exists() and not folder.is_dir():
-        raise NdivError(f"output path exists and is not a folder: {folder}")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise NdivError(f"cannot create folder {folder}: {exc.strerror}") from None
-    if not os.access(folder, os.W_OK):
-        raise NdivError(f"folder is not writable: {folder}")
 
 
 def state_ids(task, kind: str, n_train: int, n_test: int, n_seen: int = 0) -> list[int]:

@@ -15,7 +15,8 @@ import json
 from pathlib import Path
 
 from ndiv_data.errors import NdivError
-from ndiv_data.generate import GenerateRequest, assemble_kind, check_writable_folder, plan_kind
+from ndiv_data.generate import GenerateRequest, assemble_kind, plan_kind
+from ndiv_data.io.atomic import check_writable_folder
 from ndiv_data.io.card import refresh_card
 from ndiv_data.io.commit import dataset_transaction
 from ndiv_data.io.shards import ROW_NAMES, check_complete, find_shards, read_shard

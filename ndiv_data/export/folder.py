@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Iterator
 
 from ndiv_data.errors import NdivError
-from ndiv_data.io.atomic import fsync_path, temp_path
+from ndiv_data.io.atomic import check_writable_folder, fsync_path, temp_path
 
 
 @contextmanager
@@ -25,12 +25,7 @@ def atomic_folder(out) -> Iterator[Path]:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise NdivError(f"output path exists and is not a folder: {out}")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise NdivError(f"cannot create folder {out.parent}: {exc.strerror}") from None
-    if not os.access(out.parent, os.W_OK):
-        raise NdivError(f"folder is not writable: {out.parent}")
+    check_writable_folder(out.parent)
     for pattern in (f".{out.name}.tmp-*", f".{out.name}.old-*"):  # left by a killed run
         for stale in out.parent.glob(pattern):
             shutil.rmtree(stale, ignore_errors=True)

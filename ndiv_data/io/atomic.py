@@ -139,3 +139,15 @@ def write_bytes_atomic(path, data: bytes) -> Path:
 def write_text_atomic(path, text: str) -> Path:
     """Write `text` (UTF-8) to `path` atomically; return the path."""
     return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def check_writable_folder(folder: Path) -> None:
+    """Create `folder` if needed and make sure files can be written there, before any work starts."""
+    if folder.exists() and not folder.is_dir():
+        raise NdivError(f"output path exists and is not a folder: {folder}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NdivError(f"cannot create folder {folder}: {exc.strerror}") from None
+    if not os.access(folder, os.W_OK):
+        raise NdivError(f"folder is not writable: {folder}")

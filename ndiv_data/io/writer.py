@@ -16,7 +16,7 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
-from ndiv_data.io.atomic import write_text_atomic
+from ndiv_data.io.atomic import check_writable_folder, write_text_atomic
 from ndiv_data.io.checksums import file_sha256, sidecar_path
 from ndiv_data.io.h5write import write_h5
 from ndiv_data.io.stream import write_array
@@ -86,12 +86,7 @@ def write_dataset(path, attrs: dict, arrays: dict, group_attrs: dict | None = No
     (`path` with a .json suffix) follows.
     """
     path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise NdivError(f"cannot create folder {path.parent}: {exc.strerror}") from None
-    if not os.access(path.parent, os.W_OK):
-        raise NdivError(f"folder is not writable: {path.parent}")
+    check_writable_folder(path.parent)
     write_h5(path, lambda f: _fill_h5(f, attrs, arrays, group_attrs or {}),
              verify=lambda tmp: validate(tmp, check_sidecar=False))
     write_sidecar(path, attrs, arrays)
