@@ -14,7 +14,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
 from ndiv_data.io.atomic import check_writable_folder, write_text_atomic
 from ndiv_data.io.checksums import file_sha256, sidecar_path
