@@ -1,7 +1,7 @@
 """Reproduce Table 1 and Figures 2-3: generate, fit every task x method x seed, evaluate, re-simulate, report.
 
     python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv, ndiv+codes x seeds 0-2
-    python scripts/reproduce.py --quick    # a few minutes: ball only, 6,000-step fits from the presets, 1 seed
+    python scripts/reproduce.py --quick    # a few minutes: ball only, 5,700-step fits from the presets, 1 seed
 
 Multi-state tasks (rope, roller) also get dense_seen.h5 (`--seen-states 4`, the first four training
 states), and every run of them is evaluated on it too, into RUN/eval_seen.json (the seen-states
@@ -35,11 +35,12 @@ VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent wit
 # --preset none: the trainer's defaults with short fits.
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True, "quick_configs": False}
-# The quick run (make demo): ball, one seed, every row from its preset at 6,000 steps, and where
+# The quick run (make demo): ball, one seed, every row from its preset at 5,700 steps (6,000 with the
+# autoencoder's), and where
 # scripts/quick/TASK-ROW.toml exists that file over the preset (what a short fit needs, with its figures).
 # ndiv first: the longest fit starts at once, the two baselines share the other core.
 QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10_000, "n_eval": None,
-         "steps": 6000, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True}
+         "steps": 5700, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 
 
@@ -147,7 +148,7 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, 6,000-step fits, 1 seed)")
+    parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, 5,700-step fits, 1 seed)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/reproduce or runs/reproduce-quick)")
     parser.add_argument("--tasks", help="comma-separated tasks")
     parser.add_argument("--methods", help=f"comma-separated methods, or the extra rows {', '.join(VARIANTS)}")
@@ -172,9 +173,12 @@ def main(argv=None) -> int:
     folders = {task: generate(log, out, task, cfg) for task in tasks}
     runs = [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in methods for s in seeds]
     threads = max(1, (os.cpu_count() or 1) // args.jobs)
+    def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
+        fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)
+        evaluate(log, folders[r[0]], r[1], cfg, threads)
+
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        list(pool.map(lambda r: fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads), runs))
-        list(pool.map(lambda r: evaluate(log, folders[r[0]], r[1], cfg, threads), runs))
+        list(pool.map(fit_and_evaluate, runs))
     seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
     log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report")])
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
