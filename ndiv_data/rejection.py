@@ -9,6 +9,7 @@ other machines) gives the same rows in the same order.
 from __future__ import annotations
 
 import math
+import signal
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -153,8 +154,15 @@ def iter_parallel(job: Job, units: list[Unit], workers: int = 1, progress=None):
     try:
         pending = deque()
         todo = iter(chunks)
-        for chunk in islice(todo, workers * IN_FLIGHT_PER_WORKER):
-            pending.append((pool.submit(run_units, job, chunk), chunk))
+        # the workers start on these submits: SIGINT is blocked meanwhile, so they inherit it blocked and a
+        # Ctrl-C during their start-up (before their initializer ignores it) cannot end one mid-import;
+        # the parent gets a pending SIGINT once it is unblocked
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for chunk in islice(todo, workers * IN_FLIGHT_PER_WORKER):
+                pending.append((pool.submit(run_units, job, chunk), chunk))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         while pending:
             future, chunk = pending.popleft()
             part = future.result()
