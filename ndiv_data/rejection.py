@@ -9,7 +9,6 @@ other machines) gives the same rows in the same order.
 from __future__ import annotations
 
 import math
-import signal
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -20,7 +19,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from ndiv_data.errors import NdivError
-from ndiv_data.io.signals import ignore_interrupts
+from ndiv_data.io.signals import ignore_interrupts, interrupts_blocked
 from ndiv_data.tasks.base import STREAM_DENSE, STREAM_SPARSE, STREAM_SPLIT, rng_for
 
 BLOCK = 256  # accepted samples per work unit
@@ -154,15 +153,9 @@ def iter_parallel(job: Job, units: list[Unit], workers: int = 1, progress=None):
     try:
         pending = deque()
         todo = iter(chunks)
-        # the workers start on these submits: SIGINT is blocked meanwhile, so they inherit it blocked and a
-        # Ctrl-C during their start-up (before their initializer ignores it) cannot end one mid-import;
-        # the parent gets a pending SIGINT once it is unblocked
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
+        with interrupts_blocked():  # the workers start on these submits, before their initializer runs
             for chunk in islice(todo, workers * IN_FLIGHT_PER_WORKER):
                 pending.append((pool.submit(run_units, job, chunk), chunk))
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         while pending:
             future, chunk = pending.popleft()
             part = future.result()

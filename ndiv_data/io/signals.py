@@ -45,15 +45,11 @@ def deferred_signals() -> Iterator[None]:
         finally:
             _state["depth"] -= 1
         return
-    previous = {sig: signal.getsignal(sig) for sig in HELD}
     _state["depth"], _state["pending"] = 1, None
-    for sig in HELD:
-        signal.signal(sig, _record)
     try:
-        yield
+        with _handling(_record):
+            yield
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         _state["depth"] = 0
         pending, _state["pending"] = _state["pending"], None
         if pending is not None:
@@ -66,14 +62,32 @@ def interrupts_as_exception() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    with _handling(_raise_interrupt):
+        yield
+
+
+@contextmanager
+def _handling(handler) -> Iterator[None]:
+    """`handler` for SIGINT and SIGTERM in the block (main thread); the handlers before come back after."""
     previous = {sig: signal.getsignal(sig) for sig in HELD}
     for sig in HELD:
-        signal.signal(sig, _raise_interrupt)
+        signal.signal(sig, handler)
     try:
         yield
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+@contextmanager
+def interrupts_blocked() -> Iterator[None]:
+    """SIGINT blocked in the block: processes started in it inherit the blocked mask (so a Ctrl-C during
+    their start-up cannot end them mid-import), and this process receives a pending SIGINT after it."""
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def ignore_interrupts() -> None:
