@@ -18,6 +18,7 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 from ndiv_train.evaluation import scoring
+from ndiv_train.evaluation.forward_error import forward_scores
 from ndiv_train.evaluation.evaluate import read_eval, samples_path
 from ndiv_train.evaluation.truth import load_truth
 
@@ -54,10 +55,12 @@ def resimulate_eval(path, max_actions: int = 1000, device: str = "cpu") -> dict:
             scores = scoring.score_next(simulated[lo:hi], state, prefix="resim_")
             scores["outcome_validity"] = float(allowed[lo:hi].mean())
             predicted_key = f"{name}/{state.row}/next"
+            predicted = None
             if predicted_key in samples.files and name != "oracle" and name != "train":
                 predicted = samples[predicted_key][: hi - lo]
                 gap = state.frame.standardise(predicted) - state.frame.standardise(simulated[lo:hi])
                 scores["resim_error"] = float(np.linalg.norm(gap, axis=1).mean())
+            scores |= forward_scores(truth.info.state_layout, state.state, simulated[lo:hi], predicted)
             ev["per_state"][name][k].update(scores)
     for name, per_state in ev["per_state"].items():
         ev["rows"][name] = scoring.mean_over_states(per_state)

@@ -113,6 +113,11 @@ def test_resimulation_adds_outcome_scores_and_a_small_error_for_a_faithful_model
     assert rows["perfect"]["resim_error"] < 0.2
     assert rows["uniform"]["resim_jsd"] > 3 * rows["oracle"]["resim_jsd"]
     assert evaluate.read_eval(path)["resimulated"]["max_actions"] == 500
+    # physical units: the ball moves tens of cm, the nearest-truth model is off by about a cm
+    perfect = rows["perfect"]
+    assert perfect["sim_pos_cm"] == 0.0 and "angle" not in " ".join(perfect)  # the ball has no angle field
+    assert perfect["nomove_pos_cm"] > 10.0 and perfect["fwd_pos_cm"] < perfect["nomove_pos_cm"] / 10
+    assert "fwd_pos_cm" not in rows["oracle"] and rows["oracle"]["nomove_pos_cm"] > 10.0
 
 
 def test_evaluation_modules_never_import_warp():

@@ -76,7 +76,7 @@ def test_report_writes_tables_claims_and_figures(evals):
     assert {"table1.md", "table1.csv", "table1.json", "fig2_ball.png", "fig3_ball.png"} <= names
     md = (root / "report" / "table1.md").read_text()
     assert "## ball" in md and " ± " in md and "cannot rank methods" in md
-    assert "ndiv beats both baselines on JSD (action)" in md
+    assert "ndiv beats the best baseline (gan) on JSD (action)" in md
     with open(root / "report" / "table1.csv") as handle:
         records = list(csv.DictReader(handle))
     assert {r["row"] for r in records} >= {"ndiv", "oracle"} and all(r["task"] == "ball" for r in records)
@@ -112,3 +112,30 @@ def test_cli_errors_are_one_line_with_nonzero_exit(evals, tmp_path):
         done = subprocess.run(argv, capture_output=True, text=True)
         lines = done.stderr.strip().splitlines()
         assert done.returncode == 1 and len(lines) == 1 and lines[0].startswith("ndiv-train: error: "), done.stderr
+
+
+def test_claims_compare_ndiv_with_the_strongest_row_on_each_metric():
+    def rows(**values):
+        out = {}
+        for key, per_row in values.items():
+            for row, v in per_row.items():
+                out.setdefault(row, {})[key] = {"mean": v}
+        return out
+
+    table = rows(jsd=dict(vae=0.30, gan=0.20, ndiv=0.25, train=0.10), sw=dict(vae=0.1, gan=0.3, ndiv=0.05, train=0.06),
+                 coverage=dict(vae=0.3, gan=0.1, ndiv=0.5, train=0.2), validity=dict(vae=0.7, gan=0.4, ndiv=0.6),
+                 outcome_validity=dict(vae=0.5, gan=0.4, ndiv=0.76, train=0.8),
+                 fwd_pos_cm=dict(ndiv=2.0), nomove_pos_cm=dict(ndiv=8.0), fwd_angle_deg=dict(ndiv=3.0),
+                 nomove_angle_deg=dict(ndiv=10.0))
+    lines = report.claims(table)
+    assert "ndiv does NOT beat the best baseline (gan) on JSD (action) (0.250 vs 0.200)" in lines  # beats the cVAE only
+    assert "ndiv beats the best baseline (vae) on SW (action) (0.050 vs 0.100)" in lines
+    assert "ndiv does NOT beat the best baseline (vae) on validity (0.600 vs 0.700)" in lines  # beats the cGAN only
+    assert "ndiv does NOT beat the train replay on JSD (action) (0.250 vs 0.100)" in lines
+    assert "ndiv beats the train replay on SW (action) (0.050 vs 0.060)" in lines
+    assert "ndiv outcome validity is within 0.05 of the train replay's (0.760 vs 0.800)" in lines
+    assert "ndiv coverage is NOT at least twice the train replay's (0.500 vs 0.200)" not in lines
+    assert "ndiv coverage is at least twice the train replay's (0.500 vs 0.200)" in lines
+    assert any(line.startswith("ndiv's forward model error is at most a quarter") and "2.00 vs 8.00" in line for line in lines)
+    assert any(line.startswith("ndiv's forward model error is NOT at most a quarter") and "3.00 vs 10.00" in line
+               for line in lines)

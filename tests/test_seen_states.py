@@ -145,7 +145,7 @@ def test_report_keeps_seen_states_in_their_own_tables(rope, tmp_path):
     md = (tmp_path / "report" / "table1.md").read_text()
     assert "## rope\n" in md and "## rope — seen states (training states)" in md
     assert md.index("## rope\n") < md.index("# Seen states")
-    assert md.count("ndiv beats both baselines on JSD (action)") == 2  # the claims, once per table
+    assert md.count("ndiv beats the best baseline (gan) on JSD (action)") == 2  # the claims, once per table
     payload = json.loads((tmp_path / "report" / "table1.json").read_text())
     held, seen = payload["table"]["rope"], payload["seen"]["table"]["rope"]
     assert held["oracle"]["jsd"] == {"mean": values["dense"], "std": None, "count": 1}  # never averaged

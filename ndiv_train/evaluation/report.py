@@ -26,10 +26,13 @@ METHOD_ORDER = ("vae", "gan", "ndiv")
 TIE_FRACTION = 0.1
 SEED_KEYS = ("fd", "jsd", "next_fd", "next_jsd")  # the seed's Table 1 columns
 RESIM_KEYS = ("outcome_validity", "resim_error", "resim_fd", "resim_sw", "resim_jsd")
+FORWARD_KEYS = ("fwd_pos_cm", "nomove_pos_cm", "sim_pos_cm", "fwd_angle_deg", "nomove_angle_deg", "sim_angle_deg")
 GROUPS = (("As in the seed", SEED_KEYS),
-          ("Beyond the seed", tuple(m.key for m in METRICS if m.key not in SEED_KEYS + RESIM_KEYS)),
-          ("Re-simulation (scripts/resimulate.py)", RESIM_KEYS))
-CLAIM_KEYS = ("jsd", "sw", "coverage")  # the report checks that ndiv beats both baselines on these
+          ("Beyond the seed", tuple(m.key for m in METRICS if m.key not in SEED_KEYS + RESIM_KEYS + FORWARD_KEYS)),
+          ("Re-simulation (scripts/resimulate.py)", RESIM_KEYS),
+          ("Forward model in physical units (each row's own actions, re-simulated)", FORWARD_KEYS))
+CLAIM_KEYS = ("jsd", "sw", "coverage", "validity", "outcome_validity")  # ndiv against the best baseline on each
+REPLAY = "train"  # the training actions replayed: the reference a state-blind learner could copy
 SEEN = "seen"  # the eval JSON's state_set of a seen-states evaluation
 SEEN_HEADING = "{task} — seen states (training states)"
 
@@ -92,21 +95,46 @@ def non_discriminative(rows: dict) -> list[str]:
     return out
 
 
+def _beats(metric, a: float, b: float) -> bool:
+    return a > b if metric.higher_is_better else a < b
+
+
 def claims(rows: dict) -> list[str]:
-    """The issue's claims, checked on the means: ndiv beats both baselines; validity >= the cGAN's."""
+    """The claims, checked on the means, each against the strongest other row: ndiv against the BEST
+    baseline on each metric, against the `train` replay row (JSD, SW; outcome validity within 0.05;
+    coverage at least twice), and the forward model against no-move (at most a quarter of its error)."""
     if not all(m in rows for m in METHOD_ORDER):
         return []
     lines = []
     for key in CLAIM_KEYS:
         metric = METRIC_BY_KEY[key]
-        nd, others = _mean(rows, "ndiv", key), [_mean(rows, m, key) for m in ("vae", "gan")]
-        if nd is None or None in others:
+        nd = _mean(rows, "ndiv", key)
+        others = {m: _mean(rows, m, key) for m in ("vae", "gan") if _mean(rows, m, key) is not None}
+        if nd is None or not others:
             continue
-        better = all(nd > o if metric.higher_is_better else nd < o for o in others)
-        lines.append(f"ndiv {'beats' if better else 'does NOT beat'} both baselines on {metric.label}")
-    nd, gan = _mean(rows, "ndiv", "validity"), _mean(rows, "gan", "validity")
-    if nd is not None and gan is not None:
-        lines.append(f"ndiv validity {'is no worse than' if nd >= gan else 'is WORSE than'} the cGAN's ({nd:.3f} vs {gan:.3f})")
+        best = max(others, key=lambda m: others[m] if metric.higher_is_better else -others[m])
+        lines.append(f"ndiv {'beats' if _beats(metric, nd, others[best]) else 'does NOT beat'} the best baseline "
+                     f"({best}) on {metric.label} ({nd:.3f} vs {others[best]:.3f})")
+    replay = {k: _mean(rows, REPLAY, k) for k in ("jsd", "sw", "coverage", "outcome_validity")}
+    for key in ("jsd", "sw"):
+        nd = _mean(rows, "ndiv", key)
+        if nd is not None and replay[key] is not None:
+            lines.append(f"ndiv {'beats' if nd < replay[key] else 'does NOT beat'} the train replay on "
+                         f"{METRIC_BY_KEY[key].label} ({nd:.3f} vs {replay[key]:.3f})")
+    nd = _mean(rows, "ndiv", "outcome_validity")
+    if nd is not None and replay["outcome_validity"] is not None:
+        ok = nd >= replay["outcome_validity"] - 0.05
+        lines.append(f"ndiv outcome validity {'is' if ok else 'is NOT'} within 0.05 of the train replay's "
+                     f"({nd:.3f} vs {replay['outcome_validity']:.3f})")
+    nd = _mean(rows, "ndiv", "coverage")
+    if nd is not None and replay["coverage"] is not None:
+        lines.append(f"ndiv coverage {'is' if nd >= 2 * replay['coverage'] else 'is NOT'} at least twice the train "
+                     f"replay's ({nd:.3f} vs {replay['coverage']:.3f})")
+    for unit in ("pos_cm", "angle_deg"):
+        f, still = _mean(rows, "ndiv", f"fwd_{unit}"), _mean(rows, "ndiv", f"nomove_{unit}")
+        if f is not None and still:
+            lines.append(f"ndiv's forward model error {'is' if f <= still / 4 else 'is NOT'} at most a quarter of "
+                         f"no-move's on its samples ({METRIC_BY_KEY['fwd_' + unit].label}: {f:.2f} vs {still:.2f})")
     return lines
 
 

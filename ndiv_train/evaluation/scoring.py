@@ -43,6 +43,12 @@ METRICS = (
     Metric("resim_fd", "FD (re-sim state)", False),
     Metric("resim_sw", "SW (re-sim state)", False),
     Metric("resim_jsd", "JSD (re-sim state)", False),
+    Metric("fwd_pos_cm", "F error, position (cm)", False),
+    Metric("fwd_angle_deg", "F error, angle (deg)", False),
+    Metric("nomove_pos_cm", "no-move error, position (cm)", False),
+    Metric("nomove_angle_deg", "no-move error, angle (deg)", False),
+    Metric("sim_pos_cm", "simulator error, position (cm)", False),
+    Metric("sim_angle_deg", "simulator error, angle (deg)", False),
 )
 METRIC_BY_KEY = {m.key: m for m in METRICS}
 
