@@ -252,3 +252,25 @@ def test_real_noise_changes_what_the_cvae_and_the_gan_fit(tiny, tmp_path):
         train(tiny, tmp_path / f"{method}1", method=method, ae_steps=5, steps=10, real_noise=0.05)
         a, b = _final_models(tmp_path / f"{method}0")["gen"], _final_models(tmp_path / f"{method}1")["gen"]
         assert any(not torch.equal(a[k], b[k]) for k in a), method
+
+
+def test_fs_row_subset_leaves_g_and_d_bit_identical(tiny, tmp_path):
+    """F trains on the first f_samples_per_state of the step's rows: G, D and their EMA do not change."""
+    runs = {}
+    for f_rows in (8, 2):
+        train(tiny, tmp_path / f"f{f_rows}", method="ndiv", ae_steps=10, steps=40, f_samples_per_state=f_rows)
+        runs[f_rows] = _final_models(tmp_path / f"f{f_rows}")
+    for name in ("gen", "disc", "gen_ema", "ae"):
+        for key, value in runs[8][name].items():
+            assert torch.equal(value, runs[2][name][key]), f"{name}.{key}"
+    assert any(not torch.equal(v, runs[2]["dyn"][k]) for k, v in runs[8]["dyn"].items())  # F itself did change
+
+
+def test_a_residual_forward_model_and_a_state_head_train_and_predict(tiny, tmp_path):
+    train(tiny, tmp_path / "r", method="ndiv", ae_steps=20, steps=40, dynamics="residual", ae_state_weight=1.0)
+    log = read_log(tmp_path / "r" / "metrics.csv")
+    assert any(r["ae_state"] for r in log if r["stage"] == "ae") and all(r["f"] for r in log if r["stage"] == "ndiv")
+    run = load_run(tmp_path / "r")
+    s, img, _ = run.load_states(tiny)
+    nxt = run.predict_next_state(s, img, run.sample_actions(s, img, 5, rng=0))
+    assert nxt.shape == (len(s), 5, s.shape[1]) and np.isfinite(nxt).all()

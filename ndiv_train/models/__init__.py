@@ -11,7 +11,8 @@ from torch import nn
 from ndiv_train.models.autoencoder import ConvAutoencoder, MlpAutoencoder, images_to_tensor
 from ndiv_train.models.cvae import PosteriorEncoder
 from ndiv_train.models.discriminator import Discriminator
-from ndiv_train.models.dynamics import ForwardDynamics
+from ndiv_train.models.dynamics import ForwardDynamics, StateGeometry, readout_width
+from ndiv_train.models.generator import mlp
 from ndiv_train.models.generator import Generator
 
 
@@ -20,10 +21,11 @@ class Sizes:
     action_dim: int
     state_dim: int
     image_size: int
+    state_layout: dict | None = None  # the file's state_layout: which dims are positions and angles
 
 
 def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
-    """ae, gen, dyn always; disc for ndiv/gan; post (q(z|a,s)) for vae; gen_ema (a frozen copy of gen,
+    """ae, gen, dyn always; disc for ndiv/gan; post (q(z|a,s)) for vae; ae_head when ae_state_weight > 0; gen_ema (a frozen copy of gen,
     updated as a moving average by train/fit.py, sampled from by sample/trained_run.py) when cfg.ema > 0. Initialised from cfg.seed."""
     torch.manual_seed(cfg.seed)
     f = cfg.feature_dim
@@ -35,12 +37,15 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     models = {
         "ae": ae,
         "gen": Generator(f, cfg.latent_width, sizes.action_dim, cfg.hidden),
-        "dyn": ForwardDynamics(f, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden),
+        "dyn": ForwardDynamics(f, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden, cfg.dynamics,
+                               StateGeometry.of(sizes.state_layout, sizes.state_dim)),
     }
     if cfg.method == "vae":
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:
         models["disc"] = Discriminator(f, sizes.action_dim, cfg.hidden, cfg.d_action_scale)
+    if cfg.ae_state_weight > 0:  # stage 1's state head (train/steps.py, ae_step)
+        models["ae_head"] = mlp([f, cfg.hidden, readout_width(StateGeometry.of(sizes.state_layout, sizes.state_dim))])
     if cfg.ema > 0:
         models["gen_ema"] = copy.deepcopy(models["gen"]).requires_grad_(False)
     return nn.ModuleDict(models)

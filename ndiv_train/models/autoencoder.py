@@ -60,8 +60,10 @@ class ConvAutoencoder(nn.Module):
             x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
         return torch.tanh(x)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.decode(self.encode(x))
+    def forward(self, x: torch.Tensor, with_feature: bool = False):
+        """The reconstruction; with_feature: (reconstruction, feature)."""
+        f = self.encode(x)
+        return (self.decode(f), f) if with_feature else self.decode(f)
 
 
 class MlpAutoencoder(nn.Module):
@@ -77,5 +79,7 @@ class MlpAutoencoder(nn.Module):
     def decode(self, f: torch.Tensor) -> torch.Tensor:
         return self.decoder(f)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.decode(self.encode(x))
+    def forward(self, x: torch.Tensor, with_feature: bool = False):
+        """The reconstruction; with_feature: (reconstruction, feature)."""
+        f = self.encode(x)
+        return (self.decode(f), f) if with_feature else self.decode(f)

@@ -1,23 +1,151 @@
 """F(state feature, action) -> next state: the low-dimensional next state (standardised) and,
-for image tasks, the autoencoder feature of the next image (decoded to pixels by the AE decoder)."""
+for image tasks, the autoencoder feature of the next image (decoded to pixels by the AE decoder).
+
+Two forms (`dynamics` in the config):
+- `direct`: an MLP maps (feature, action) to the standardised next state.
+- `residual`: a readout MLP estimates the CURRENT state from the feature (trained on every image whose
+  state the training file gives: the training states and the next states), and the MLP predicts the
+  motion, added to that estimate. Where the state has a pose (a position field in metres and one
+  heading field in radians, as the capsule's), the motion's position part is predicted in the object's
+  own frame and rotated by the estimated heading: a rigid capsule's displacement under a hit given in
+  its own frame is a function of the action alone, wherever it lies and however it is turned. Angle
+  fields are read out as (cos, sin) and their differences wrapped, so a heading near -pi and one near pi
+  are near. The state's fields come from the file's `state_layout` (specs/dataset.md).
+"""
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from ndiv_train.models.generator import mlp
 
+DYNAMICS = ("direct", "residual")
+
+
+@dataclass(frozen=True)
+class StateGeometry:
+    """Which state dims are angles, and the pose (position dims, heading dim) when the state has one."""
+
+    dim: int
+    angles: tuple[int, ...] = ()
+    position: tuple[int, int] | None = None  # (x dim, y dim) of the object's position
+    heading: int | None = None
+
+    @classmethod
+    def of(cls, layout: dict | None, dim: int) -> "StateGeometry":
+        if not layout:
+            return cls(dim)
+        fields = layout["fields"]
+        angles = tuple(i for f in fields if f["units"] == "rad" for i in range(f["start"], f["stop"]))
+        headings = [f for f in fields if f["units"] == "rad" and f["stop"] - f["start"] == 1]
+        points = [f for f in fields if f["units"] == "m" and f["stop"] - f["start"] == 2]
+        if len(headings) == 1 and len(points) == 1:
+            return cls(dim, angles, (points[0]["start"], points[0]["start"] + 1), headings[0]["start"])
+        return cls(dim, angles)
+
+    def linear(self) -> list[int]:
+        return [i for i in range(self.dim) if i not in self.angles]
+
+
+def readout_width(geometry: StateGeometry) -> int:
+    return geometry.dim + len(geometry.angles)
+
+
+def readout_target(geometry: StateGeometry, state: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """What a readout of the state regresses: the standardised linear dims, then (cos, sin) of each angle."""
+    lin = geometry.linear()
+    target = [(state[..., lin] - mean[lin]) / std[lin]]
+    for i in geometry.angles:
+        target.append(torch.stack([torch.cos(state[..., i]), torch.sin(state[..., i])], -1))
+    return torch.cat(target, -1)
+
+
+def state_from_readout(geometry: StateGeometry, out: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """The inverse of readout_target: a state in physical units, each angle atan2(sin, cos)."""
+    lin = geometry.linear()
+    state = torch.zeros(*out.shape[:-1], geometry.dim, device=out.device, dtype=out.dtype)
+    state[..., lin] = out[..., : len(lin)] * std[lin] + mean[lin]
+    if geometry.angles:
+        cos, sin = out[..., len(lin)::2], out[..., len(lin) + 1::2]
+        state[..., list(geometry.angles)] = torch.atan2(sin, cos)
+    return state
+
+
+def wrap(x: torch.Tensor) -> torch.Tensor:
+    """Angles into [-pi, pi)."""
+    return torch.remainder(x + torch.pi, 2 * torch.pi) - torch.pi
+
 
 class ForwardDynamics(nn.Module):
     def __init__(self, feature_dim: int, action_dim: int, state_dim: int, image_feature_dim: int = 0,
-                 hidden: int = 128):
+                 hidden: int = 128, mode: str = "direct", geometry: StateGeometry | None = None):
         super().__init__()
-        self.state_dim = state_dim
+        self.state_dim, self.mode = state_dim, mode
+        self.geometry = geometry or StateGeometry(state_dim)
         self.net = mlp([feature_dim + action_dim, hidden, hidden, hidden, state_dim + image_feature_dim])
+        if mode == "residual":
+            self.readout = mlp([feature_dim, hidden, hidden, readout_width(self.geometry)])
+            # physical state mean and std (the trainer's standardiser) and the motion's scale per dim,
+            # set from the training file by set_scales and saved with the weights
+            self.register_buffer("mean", torch.zeros(state_dim))
+            self.register_buffer("std", torch.ones(state_dim))
+            self.register_buffer("motion", torch.ones(state_dim))
+
+    def set_scales(self, mean: torch.Tensor, std: torch.Tensor, states: torch.Tensor, next_states: torch.Tensor) -> None:
+        """The standardiser and the RMS motion of each dim over the training rows (states[i] -> next_states[i])."""
+        self.mean.copy_(mean)
+        self.std.copy_(std)
+        motion = self.difference(next_states, states)
+        pos = self.geometry.position
+        if pos is not None:  # one isotropic scale for the position, which is rotated
+            rms = motion[:, list(pos)].pow(2).sum(-1).mean().div(2).sqrt()
+            motion[:, list(pos)] = rms
+        self.motion.copy_(motion.pow(2).mean(0).sqrt().clamp_min(1e-6))
+
+    def difference(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """a - b in physical units, angle dims wrapped."""
+        d = a - b
+        if self.geometry.angles:
+            idx = list(self.geometry.angles)
+            d[..., idx] = wrap(d[..., idx])
+        return d
+
+    def read_state(self, feature: torch.Tensor) -> torch.Tensor:
+        """The current state (physical units) estimated from the feature (residual form only)."""
+        return state_from_readout(self.geometry, self.readout(feature), self.mean, self.std)
+
+    def readout_loss(self, feature: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """L2 of the readout against true states (readout_target)."""
+        return (self.readout(feature) - readout_target(self.geometry, state, self.mean, self.std)).pow(2).mean()
 
     def forward(self, feature: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (next_state (..., S) standardised, next image feature (..., F_img); empty for low-dim runs)."""
         if feature.dim() == action.dim() - 1:
             feature = feature.unsqueeze(-2).expand(*action.shape[:-1], feature.shape[-1])
         out = self.net(torch.cat([feature, action], dim=-1))
-        return out[..., : self.state_dim], out[..., self.state_dim:]
+        image_feature = out[..., self.state_dim:]
+        if self.mode == "direct":
+            return out[..., : self.state_dim], image_feature
+        current = self.read_state(feature).detach()  # the readout learns from its own loss only
+        move = out[..., : self.state_dim] * self.motion
+        g = self.geometry
+        if g.position is not None:  # the position's motion is given in the object's frame
+            x, y = g.position
+            c, s = torch.cos(current[..., g.heading]), torch.sin(current[..., g.heading])
+            dx, dy = move[..., x], move[..., y]
+            move = move.clone()
+            move[..., x], move[..., y] = c * dx - s * dy, s * dx + c * dy
+        nxt = current + move
+        if g.angles:
+            idx = list(g.angles)
+            nxt[..., idx] = wrap(nxt[..., idx])
+        return (nxt - self.mean) / self.std, image_feature
+
+    def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """L2 between standardised next states; in the residual form angle differences are wrapped."""
+        if self.mode == "direct" or not self.geometry.angles:
+            return (predicted - target).pow(2).mean()
+        physical = self.difference(predicted * self.std + self.mean, target * self.std + self.mean)
+        return (physical / self.std).pow(2).mean()

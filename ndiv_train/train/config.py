@@ -21,6 +21,7 @@ from ndiv_data.io.atomic import write_text_atomic
 METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
 LR_DECAYS = ("none", "linear")
+DYNAMICS = ("direct", "residual")
 MAX_INT = 2**31 - 1  # every int field (steps, sizes, seed) fits the 32-bit counters and seeds it feeds
 
 
@@ -35,6 +36,8 @@ class TrainConfig:
     steps: int = 16000
     state_encoder: str = "conv"  # conv: the state image; mlp: the low-dimensional state vector
     feature_dim: int = 16
+    ae_state_weight: float = 0.0  # > 0: stage 1 also regresses the true state from the feature (a head, then dropped),
+    # weighted so against the reconstruction: the feature then encodes the object's pose (docs/training.md)
     latent_dim: int = 4  # continuous latent dims: U(0,1) for the GANs, N(0, I) for the cVAE
     latent_codes: int = 0  # K > 0 appends a one-hot code drawn uniformly from K (a discrete latent part; GANs only)
     hidden: int = 128
@@ -42,6 +45,8 @@ class TrainConfig:
     states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
     samples_per_state: int = 32  # N latents (and N real actions) per state and step
     f_samples_per_state: int = 32  # F's rows per state and step: the first of the step's N real rows (all when N is less)
+    dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
+    # motion (in the object's frame where the state has a pose) to the current state read from the feature (models/dynamics.py)
     lr_ae: float = 1e-3
     lr_g: float = 3e-4
     lr_d: float = 3e-4
@@ -94,6 +99,8 @@ class TrainConfig:
             raise NdivError(f"unknown method {self.method!r} (choose one of {', '.join(METHODS)})")
         if self.state_encoder not in STATE_ENCODERS:
             raise NdivError(f"unknown state_encoder {self.state_encoder!r} (choose one of {', '.join(STATE_ENCODERS)})")
+        if self.dynamics not in DYNAMICS:
+            raise NdivError(f"unknown dynamics {self.dynamics!r} (choose one of {', '.join(DYNAMICS)})")
         if self.lr_decay not in LR_DECAYS:
             raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
         if self.latent_codes and self.method == "vae":
@@ -107,7 +114,8 @@ class TrainConfig:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
-        for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise"):
+        for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise",
+                     "ae_state_weight"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

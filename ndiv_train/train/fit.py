@@ -35,7 +35,8 @@ def make_optimizers(cfg, nets) -> dict:
     gan_betas = (cfg.beta1, cfg.beta2)
     gen_params = list(nets["gen"].parameters()) + (list(nets["post"].parameters()) if "post" in nets else [])
     opts = {
-        "ae": torch.optim.Adam(nets["ae"].parameters(), lr=cfg.lr_ae),
+        "ae": torch.optim.Adam(list(nets["ae"].parameters()) + (list(nets["ae_head"].parameters()) if "ae_head" in nets else []),
+                               lr=cfg.lr_ae),
         "gen": torch.optim.Adam(gen_params, lr=cfg.lr_g, betas=gan_betas),
         "dyn": torch.optim.Adam(nets["dyn"].parameters(), lr=cfg.lr_f),
     }
@@ -68,8 +69,11 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
     if ctx.device == "cpu":
         torch.set_num_threads(cfg.cpu_threads)  # measured: 1 thread is 2-20x faster here (docs/training.md)
     data = TrainingData(plan.data_path, ctx.device, plan.info)
-    sizes = Sizes(data.info.action_dim, data.info.state_dim, data.info.image_size)
+    sizes = Sizes(data.info.action_dim, data.info.state_dim, data.info.image_size, data.info.state_layout)
     nets = build_models(cfg, sizes).to(ctx.device)
+    if cfg.dynamics == "residual":
+        nets["dyn"].set_scales(data.state_norm.mean, data.state_norm.std, data.states_state[data.state_index],
+                               data.next_state)
     opts = make_optimizers(cfg, nets)
     gen = torch.Generator().manual_seed(cfg.seed * 7919 + ctx.rank)  # this rank's batches and latents
     start, elapsed, last = 0, 0.0, latest_checkpoint(plan.run_dir) if plan.resume else None

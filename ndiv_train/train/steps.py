@@ -5,6 +5,7 @@ import torch
 
 from ndiv_train.train import losses
 from ndiv_train.models import ae_input, draw_latents
+from ndiv_train.models.dynamics import StateGeometry, readout_target
 
 
 def unwrap(module):
@@ -30,11 +31,21 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
     images = torch.where(from_states[:, None, None, None], data.states_image[s_row], data.next_image[n_row])
     vectors = torch.where(from_states[:, None], data.states_state[s_row], data.next_state[n_row])
     x = ae_input(cfg.state_encoder, images, vectors, data.state_norm)
-    loss = losses.l2_loss(nets["ae"](x), x)
+    if cfg.ae_state_weight == 0:
+        loss = losses.l2_loss(nets["ae"](x), x)
+        out = {"ae": loss.detach()}
+    else:  # the feature also reads out the true state, through a head used in stage 1 only
+        decoded, feature = nets["ae"](x, with_feature=True)
+        recon = losses.l2_loss(decoded, x)
+        geometry = StateGeometry.of(data.info.state_layout, data.info.state_dim)
+        target = readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std)
+        readout = losses.l2_loss(nets["ae_head"](feature), target)
+        loss = recon + cfg.ae_state_weight * readout
+        out = {"ae": recon.detach(), "ae_state": readout.detach()}
     opts["ae"].zero_grad(set_to_none=True)
     loss.backward()
     opts["ae"].step()
-    return {"ae": loss.detach()}
+    return out
 
 
 def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
@@ -95,13 +106,26 @@ def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
     rows = rows[:, : cfg.f_samples_per_state].reshape(-1)
     feature = feats["state"][data.state_index[rows]]
     pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows])
-    loss = losses.l2_loss(pred_state, data.state_norm.forward(data.next_state[rows]))
+    target = data.state_norm.forward(data.next_state[rows])
+    if cfg.dynamics == "residual":  # the motion, and the readout of the current state from every known image
+        loss = unwrap(nets["dyn"]).loss(pred_state, target) + readout_loss(cfg, data, feats, unwrap(nets["dyn"]), rows)
+    else:
+        loss = losses.l2_loss(pred_state, target)
     if pred_image_feature.shape[-1]:
         loss = loss + losses.l2_loss(pred_image_feature, feats["next"][rows])
     opts["dyn"].zero_grad(set_to_none=True)
     loss.backward()
     opts["dyn"].step()
     return {"f": loss.detach()}
+
+
+def readout_loss(cfg, data, feats, dyn, rows: torch.Tensor) -> torch.Tensor:
+    """The residual F's readout against the true states: the step's training states and its rows' next
+    states (every image of the file whose state is known)."""
+    states = data.state_index[rows]
+    feature = torch.cat([feats["state"][states], feats["next"][rows]])
+    truth = torch.cat([data.states_state[states], data.next_state[rows]])
+    return dyn.readout_loss(feature, truth)
 
 
 @torch.no_grad()

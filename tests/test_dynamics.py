@@ -1,0 +1,84 @@
+"""The forward model's residual form (models/dynamics.py): the state readout, the object frame, wrapped angles."""
+import math
+
+import pytest
+import torch
+
+from ndiv_train.models.dynamics import (ForwardDynamics, StateGeometry, readout_target, state_from_readout, wrap)
+
+ROLLER = {"dim": 3, "fields": [{"name": "position", "units": "m", "start": 0, "stop": 2},
+                               {"name": "heading", "units": "rad", "start": 2, "stop": 3}]}
+ROPE = {"dim": 6, "fields": [{"name": "particles", "units": "m", "start": 0, "stop": 6}]}
+
+
+def test_the_geometry_reads_the_pose_off_the_layout():
+    assert StateGeometry.of(ROLLER, 3) == StateGeometry(3, (2,), (0, 1), 2)
+    assert StateGeometry.of(ROPE, 6) == StateGeometry(6)  # points but no heading: no object frame
+    assert StateGeometry.of(None, 4) == StateGeometry(4)
+
+
+def test_the_readout_target_and_its_inverse_round_trip():
+    g = StateGeometry.of(ROLLER, 3)
+    mean, std = torch.tensor([0.1, -0.2, 0.0]), torch.tensor([0.3, 0.2, 1.0])
+    state = torch.tensor([[0.25, -0.1, 3.1], [-0.4, 0.3, -3.1], [0.0, 0.0, 0.5]])
+    target = readout_target(g, state, mean, std)
+    assert target.shape == (3, 4)  # x, y standardised, then cos and sin of the heading
+    assert torch.allclose(state_from_readout(g, target, mean, std), state, atol=1e-6)
+
+
+def residual_model(geometry, state, move):
+    """A residual F whose readout says `state` and whose MLP says `move` (in units of its motion scale)."""
+    dim = geometry.dim
+    dyn = ForwardDynamics(4, 2, dim, 0, 8, "residual", geometry)
+    dyn.read_state = lambda feature: state.expand(*feature.shape[:-1], dim)
+    dyn.net = Constant(move)
+    return dyn
+
+
+class Constant(torch.nn.Module):
+    def __init__(self, value):
+        super().__init__()
+        self.value = value
+
+    def forward(self, x):
+        return self.value.expand(*x.shape[:-1], len(self.value))
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.7, -2.5, math.pi - 0.05])
+def test_the_capsule_moves_in_its_own_frame(heading):
+    g = StateGeometry.of(ROLLER, 3)
+    state, move = torch.tensor([0.1, 0.2, heading]), torch.tensor([0.05, 0.0, 0.1])  # 5 cm along its axis, a turn
+    dyn = residual_model(g, state, move)
+    nxt, _ = dyn(torch.zeros(2, 4), torch.zeros(2, 2))
+    physical = nxt[0] * dyn.std + dyn.mean
+    assert physical[0].item() == pytest.approx(0.1 + 0.05 * math.cos(heading), abs=1e-6)
+    assert physical[1].item() == pytest.approx(0.2 + 0.05 * math.sin(heading), abs=1e-6)
+    assert physical[2].item() == pytest.approx(wrap(torch.tensor(heading + 0.1)).item(), abs=1e-6)  # wrapped into [-pi, pi)
+    assert -math.pi <= physical[2].item() < math.pi
+
+
+def test_a_rope_moves_in_the_world_frame():
+    g = StateGeometry.of(ROPE, 6)
+    state, move = torch.arange(6.0) / 10, torch.tensor([0.01, 0.0, 0.0, 0.02, 0.0, 0.0])
+    dyn = residual_model(g, state, move)
+    nxt, _ = dyn(torch.zeros(1, 4), torch.zeros(1, 2))
+    assert torch.allclose(nxt[0] * dyn.std + dyn.mean, state + move, atol=1e-7)
+
+
+def test_the_motion_scale_and_the_wrapped_loss():
+    g = StateGeometry.of(ROLLER, 3)
+    dyn = ForwardDynamics(4, 2, 3, 0, 8, "residual", g)
+    states = torch.tensor([[0.0, 0.0, 3.0], [0.0, 0.0, 0.0]])
+    nexts = torch.tensor([[0.3, 0.4, -3.0], [0.0, 0.0, 0.2]])  # 0.5 m and 0 m; turns 2 pi - 6 and 0.2 rad
+    dyn.set_scales(torch.zeros(3), torch.ones(3), states, nexts)
+    assert dyn.motion[0].item() == pytest.approx(dyn.motion[1].item())  # one isotropic scale for the position
+    assert dyn.motion[0].item() == pytest.approx(math.sqrt(0.25 / 2 / 2), rel=1e-6)  # rms over rows, per axis
+    turn = 2 * math.pi - 6.0
+    assert dyn.motion[2].item() == pytest.approx(math.sqrt((turn ** 2 + 0.04) / 2), rel=1e-5)
+    near = dyn.loss(torch.tensor([[0.0, 0.0, math.pi - 0.01]]), torch.tensor([[0.0, 0.0, -math.pi + 0.01]]))
+    assert near.item() == pytest.approx(0.02 ** 2 / 3, rel=1e-3)  # across the wrap: 0.02 rad apart, not 2 pi
+
+
+def test_the_direct_form_has_no_readout_and_no_buffers():
+    dyn = ForwardDynamics(4, 2, 3, 5, 8)
+    assert set(dyn.state_dict()) == {k for k in dyn.state_dict() if k.startswith("net.")}
