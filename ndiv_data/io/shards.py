@@ -19,7 +19,7 @@ import h5py
 from ndiv_data.errors import NdivError
 from ndiv_data.io import schema
 from ndiv_data.io.h5write import write_h5
-from ndiv_data.io.stream import Rows, Segment, dataset_sha256, write_array
+from ndiv_data.io.stream import Rows, Segment, dataset_sha256, stored_size, write_array
 
 SHARD_FORMAT = "1"
 ROW_NAMES = ("action", "state_index", "next_state", "next_image", "component")
@@ -65,7 +65,7 @@ def write_shard(path, kind: str, request: dict, generator: dict, shard: tuple[in
             dset, digest = write_array(f, name, rows[name])
             dset.attrs[schema.CHECKSUM_ATTR] = digest
 
-    write_h5(path, fill)
+    write_h5(path, fill, size=stored_size(rows))
     return path
 
 

@@ -48,6 +48,12 @@ class Segment:
             for at in range(self.start, self.stop, rows):
                 yield dset[at:min(at + rows, self.stop)]
 
+    def stored_bytes(self) -> int:
+        """The segment's share of its array's compressed bytes in the file."""
+        with h5py.File(self.path, "r") as f:
+            dset = f[self.name]
+            return dset.id.get_storage_size() * (self.stop - self.start) // max(1, dset.shape[0])
+
 
 @dataclass(frozen=True)
 class SpoolSegment:
@@ -67,6 +73,11 @@ class SpoolSegment:
                 handle.seek(offset)
                 data = zlib.decompress(handle.read(size))
                 yield np.frombuffer(data, self.dtype).reshape(count, *self.tail)
+
+    def stored_bytes(self) -> int:
+        """The segment's share of its zlib blocks."""
+        rows = sum(count for _, _, count in self.blocks)
+        return sum(size for _, size, _ in self.blocks) * (self.stop - self.start) // max(1, rows)
 
 
 class Rows:
@@ -99,10 +110,20 @@ class Rows:
         if have:
             yield np.concatenate(pending)
 
+    def stored_bytes(self) -> int:
+        """The compressed bytes of the rows where they are stored (shard files, a spool's zlib blocks)."""
+        return sum(s.stored_bytes() for s in self.segments)
+
     def read(self) -> np.ndarray:
         """The whole array in memory (small arrays and tests only)."""
         parts = list(self.slabs(max(1, len(self))))
         return parts[0] if parts else np.zeros(self.shape, self.dtype)
+
+
+def stored_size(arrays: dict) -> int:
+    """About the bytes `arrays` (name -> ndarray or Rows) take in an HDF5 file: the compressed size of
+    the Rows where they are stored now, the size of the ndarrays (small ones: states, splits)."""
+    return sum(v.stored_bytes() if isinstance(v, Rows) else np.asarray(v).nbytes for v in arrays.values())
 
 
 def write_array(group: h5py.Group, name: str, value) -> tuple[h5py.Dataset, str]:

@@ -1,4 +1,4 @@
-"""Atomic dataset writer: built in memory, written to a temporary file, verified, then os.replace'd.
+"""Atomic dataset writer: written to a temporary file a slab at a time, verified, then os.replace'd.
 
 A killed or interrupted run leaves nothing at the final path (at worst a hidden `.NAME.tmp-PID`
 file, removed by the next write into the folder), so a reader never sees a half-written dataset
@@ -18,7 +18,7 @@ from ndiv_data.io import schema
 from ndiv_data.io.atomic import check_writable_folder, write_text_atomic
 from ndiv_data.io.checksums import file_sha256, sidecar_path
 from ndiv_data.io.h5write import write_h5
-from ndiv_data.io.stream import write_array
+from ndiv_data.io.stream import stored_size, write_array
 from ndiv_data.io.validate import validate
 
 
@@ -87,6 +87,6 @@ def write_dataset(path, attrs: dict, arrays: dict, group_attrs: dict | None = No
     path = Path(path)
     check_writable_folder(path.parent)
     write_h5(path, lambda f: _fill_h5(f, attrs, arrays, group_attrs or {}),
-             verify=lambda tmp: validate(tmp, check_sidecar=False))
+             verify=lambda tmp: validate(tmp, check_sidecar=False), size=stored_size(arrays))
     write_sidecar(path, attrs, arrays)
     return path
