@@ -2,7 +2,7 @@
 
     with atomic_write(path) as tmp:     # a hidden temporary file beside `path`: .NAME.tmp-PID
         write_the_file(tmp)             # any writer that takes a path (h5py, open)
-    write_bytes_atomic(path, data)      # the same for content built in memory (HDF5 images, npz, torch)
+    write_bytes_atomic(path, data)      # the same for content built in memory (npz, torch checkpoints)
     # on success: fsync, os.replace onto `path`, fsync of the folder; on any exception (Ctrl-C
     # included) the temporary file is removed and `path` keeps what it held before
 

@@ -3,7 +3,7 @@
 The file follows specs/dataset.md's conventions: row-aligned arrays (`action` in physical units,
 `state_index` into this file's `states/*`, `next_state` predicted through F, `latent`, and with
 --images `next_image`), a copy of the states table, JSON root attributes, a sha256 per array, and an
-atomic write (built in memory, then written as bytes: io/h5write.py). Its `schema` is `ndiv.samples`
+atomic write (io/h5write.py: a full disk is one error line). Its `schema` is `ndiv.samples`
 (not a dataset: no splits, no constraint).
 """
 from __future__ import annotations
@@ -95,5 +95,5 @@ def write_samples(path: Path, attrs: dict, arrays: dict) -> Path:
             dset = f.create_dataset(name, data=array, **schema.storage_options(name, array.shape))
             dset.attrs[schema.CHECKSUM_ATTR] = array_sha256(array)
 
-    write_h5(path, fill)  # built in memory, then written atomically: a full disk is one line (io/h5write.py)
+    write_h5(path, fill)  # written atomically: a full disk is one line (io/h5write.py)
     return path
