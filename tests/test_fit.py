@@ -274,3 +274,14 @@ def test_a_residual_forward_model_and_a_state_head_train_and_predict(tiny, tmp_p
     s, img, _ = run.load_states(tiny)
     nxt = run.predict_next_state(s, img, run.sample_actions(s, img, 5, rng=0))
     assert nxt.shape == (len(s), 5, s.shape[1]) and np.isfinite(nxt).all()
+
+
+def test_conditioning_noise_is_drawn_only_when_asked_for():
+    feats = {"state": torch.randn(50, 16)}
+    rows = torch.arange(50)
+    gen = torch.Generator().manual_seed(3)
+    before = gen.get_state()
+    assert torch.equal(steps.conditioning(TrainConfig(), feats, rows, gen), feats["state"])
+    assert torch.equal(gen.get_state(), before)  # no draw: runs without the noise keep their random stream
+    noisy = steps.conditioning(TrainConfig(cond_noise=0.5), feats, rows, gen) - feats["state"]
+    assert 0.45 < noisy.std().item() < 0.55 and abs(noisy.mean().item()) < 0.05

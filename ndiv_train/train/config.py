@@ -61,6 +61,9 @@ class TrainConfig:
     ndiv_alpha: float = 0.8
     ms_lambda: float = 1.0  # msgan: weight of the mode-seeking term (Mao et al. use 1)
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
+    cond_noise: float = 0.0  # > 0: N(0, std^2) noise on the state feature G, D and the cVAE are conditioned on
+    # in training (the features are layer-normalised: unit variance per dim), so nearby states share their
+    # actions: a bandwidth of the conditional, for data with few actions per state (docs/training.md)
     real_noise: float = 0.0  # > 0: N(0, std^2) noise on the real actions of each step (normalised box),
     # "instance noise": G (or the cVAE) then fits the training actions smoothed by that kernel
     preset: str = "none"  # the preset this run started from (TASK/ROW, train/presets.py), or none: a record only
@@ -115,7 +118,7 @@ class TrainConfig:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
         for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise",
-                     "ae_state_weight"):
+                     "ae_state_weight", "cond_noise"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

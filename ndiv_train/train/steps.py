@@ -22,6 +22,15 @@ def real_actions(cfg, data, rows: torch.Tensor, gen) -> torch.Tensor:
     return real + cfg.real_noise * torch.randn(real.shape, generator=gen).to(real.device)
 
 
+def conditioning(cfg, feats, state_rows: torch.Tensor, gen) -> torch.Tensor:
+    """The features of the drawn states, plus N(0, cond_noise^2) noise drawn from the run's generator
+    when cond_noise > 0 (the draw happens only then, so runs without it keep their random stream)."""
+    feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
+    if cfg.cond_noise == 0:
+        return feature
+    return feature + cfg.cond_noise * torch.randn(feature.shape, generator=gen).to(feature.device)
+
+
 def ae_step(cfg, data, nets, opts, gen) -> dict:
     """Reconstruct a batch of state and next-state inputs (images or vectors), L2."""
     n_states = len(data.states_state)
@@ -55,7 +64,7 @@ def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
     for _ in range(cfg.d_steps):
         k, state_rows = data.draw_states(cfg.states_per_step, gen)
         rows = data.draw_rows(k, cfg.samples_per_state, gen)
-        feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
+        feature = conditioning(cfg, feats, state_rows, gen)  # (B, F)
         real = real_actions(cfg, data, rows, gen)  # (B, N, A)
         z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device,
                          cfg.latent_codes)
@@ -87,7 +96,7 @@ def vae_step(cfg, data, feats, nets, opts, gen) -> dict:
     """Encode real actions to q(z|a,s), decode a reparameterised z with the generator, rec + KL."""
     k, state_rows = data.draw_states(cfg.states_per_step, gen)
     rows = data.draw_rows(k, cfg.samples_per_state, gen)
-    feature = feats["state"][state_rows.to(feats["state"].device)]
+    feature = conditioning(cfg, feats, state_rows, gen)
     real = real_actions(cfg, data, rows, gen)
     mu, logvar = nets["post"](real, feature)
     eps = torch.randn(mu.shape, generator=gen).to(mu.device)
