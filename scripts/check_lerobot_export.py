@@ -52,11 +52,12 @@ def check(folder: Path, out: Path) -> dict:
     import h5py
 
     from ndiv_data.export import export
+    from ndiv_data.io.card import dataset_files
 
     lerobot, LeRobotDataset = import_lerobot()
     export(folder, "lerobot", out)
     checked = {}
-    for h5 in sorted(folder.glob("*.h5")):
+    for h5 in dataset_files(folder):  # the files the export wrote, no shard or temporary file
         ds = LeRobotDataset(f"ndiv/{h5.stem}", root=out / h5.stem)
         with h5py.File(h5, "r") as f:
             order = (np.concatenate([f["splits/train"][()], f["splits/val"][()]]) if "splits" in f

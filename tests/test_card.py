@@ -38,11 +38,16 @@ def test_card_lists_every_file_with_its_sha256(folder):
     assert write_card(folder / "sparse.h5") == card_file  # a file names its folder's card
 
 
-def test_card_ignores_a_file_still_being_written(folder):
-    """The writer's temporary file (hidden, renamed into place when verified) is never described."""
+def test_card_ignores_a_file_still_being_written_and_shards(folder):
+    """The writer's temporary file (hidden, renamed into place when verified) is never described, nor a
+    shard left beside the files merged from it (`merge DIR --out DIR`): the card and the exports see the same files."""
+    from ndiv_data.export.rows import sources
+
     (folder / ".sparse.h5.tmp-123").write_bytes((folder / "sparse.h5").read_bytes()[:1000])
+    (folder / "sparse.shard-0-of-2.h5").write_bytes((folder / "sparse.h5").read_bytes())  # shards have no sidecar
     card = build_card(folder)
     assert {o["contentUrl"] for o in card["distribution"]} == {"sparse.h5", "sparse.json", "dense.h5", "dense.json"}
+    assert [s.path.name for s in sources(folder)] == ["dense.h5", "sparse.h5"]
 
 
 def test_validate_checks_the_card(folder):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ndiv_data.errors import DatasetError
 from ndiv_data.export.columns import COLUMNS
-from ndiv_data.io.card import build_card, card_path, file_object
+from ndiv_data.io.card import build_card, card_path, file_object, is_dataset_file
 from ndiv_data.io.atomic import write_text_atomic
 
 PARQUET_DIR = "parquet"
@@ -108,8 +108,7 @@ def refresh_parquet(path) -> Path | None:
 
     path = Path(path)
     folder = path.parent if path.is_file() else path
-    digests = {f.name: file_sha256(f) for f in sorted(folder.glob("*.h5"))
-               if not f.name.startswith(".") and ".shard-" not in f.name}
+    digests = {f.name: file_sha256(f) for f in sorted(folder.glob("*.h5")) if is_dataset_file(f)}
     if digests and not stale_sources(folder, digests):
         return None
     return export(folder, "parquet", folder / PARQUET_DIR)

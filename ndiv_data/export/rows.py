@@ -19,6 +19,7 @@ from ndiv_data import __version__
 from ndiv_data.errors import DatasetError
 from ndiv_data.export.columns import COLUMNS
 from ndiv_data.io import schema
+from ndiv_data.io.card import dataset_files
 from ndiv_data.io.checksums import file_sha256
 from ndiv_data.io.reader import NdivDataset
 from ndiv_data.io.validate import validate
@@ -115,15 +116,7 @@ class Source:
 
 def sources(path) -> list[Source]:
     """The files to export: `path` itself, or every dataset file of the folder `path` (sorted by name)."""
-    path = Path(path)
-    if path.is_file():
-        return [Source(path)]
-    if not path.is_dir():
-        raise DatasetError(f"no such file or folder: {path}")
-    files = sorted(p for p in path.glob("*.h5") if not p.name.startswith(".") and ".shard-" not in p.name)
-    if not files:
-        raise DatasetError(f"{path} holds no .h5 dataset files")
-    return [Source(f) for f in files]
+    return [Source(f) for f in dataset_files(path)]
 
 
 def manifest(fmt: str, srcs: list[Source], extra: dict | None = None) -> str:

@@ -117,12 +117,22 @@ def _variables(path: Path) -> list[dict]:
     ]
 
 
-def _dataset_files(path: Path) -> list[Path]:
+def is_dataset_file(path) -> bool:
+    """A folder's .h5 file that is one of its datasets: not a file still being written (hidden:
+    .NAME.tmp-PID) nor a shard (KIND.shard-K-of-N.h5, the input of `merge`, without a sidecar)."""
+    name = Path(path).name
+    return name.endswith(".h5") and not name.startswith(".") and ".shard-" not in name
+
+
+def dataset_files(path) -> list[Path]:
+    """The dataset file `path`, or the dataset files of the folder `path` sorted by name: what the card,
+    the exports and their RecordSets describe. One DatasetError line when there are none."""
+    path = Path(path)
     if path.is_file():
         return [path]
     if not path.is_dir():
         raise DatasetError(f"no such file or folder: {path}")
-    files = sorted(p for p in path.glob("*.h5") if not p.name.startswith("."))
+    files = sorted(p for p in path.glob("*.h5") if is_dataset_file(p))
     if not files:
         raise DatasetError(f"{path} holds no .h5 dataset files")
     return files
@@ -136,7 +146,7 @@ def build_card(path, license_url: str = "https://opensource.org/licenses/MIT", d
     files they read (none without it).
     """
     path = Path(path)
-    files = _dataset_files(path.parent if path.is_file() else path)
+    files = dataset_files(path.parent if path.is_file() else path)
     infos = [validate(f) for f in files]  # deep, with the sidecar: one DatasetError line if any is bad
     tasks = sorted({i.task for i in infos})
     distribution, variables = [], []
