@@ -28,6 +28,8 @@ def h5_rows(path) -> dict:
 def assert_rows_equal(got: dict, want: dict, rows, err: str = "") -> None:
     """`got` (column -> values, one per exported row) equals the file's rows `rows`, exactly, column by column."""
     rows = np.asarray(rows)
+    columns = set(want) - {"_splits"}
+    assert set(got) == columns, f"{err}columns {sorted(got)} != {sorted(columns)}"  # none missing, none extra
     for name, value in got.items():
         expected = want[name][rows]
         value = np.stack([np.asarray(v) for v in value]) if len(value) else np.asarray(value)
