@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ndiv_train.models.autoencoder import ConvAutoencoder, MlpAutoencoder, images_to_tensor
+from ndiv_train.models.autoencoder import ConvAutoencoder, ConvStateEncoder, MlpAutoencoder, images_to_tensor
 from ndiv_train.models.cvae import PosteriorEncoder
 from ndiv_train.models.discriminator import Discriminator
 from ndiv_train.models.dynamics import ForwardDynamics, StateGeometry, readout_width
@@ -25,7 +25,7 @@ class Sizes:
 
 
 def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
-    """ae, gen, dyn always; disc for ndiv/gan; post (q(z|a,s)) for vae; ae_head when ae_state_weight > 0; gen_ema (a frozen copy of gen,
+    """ae, gen, dyn always; disc for ndiv/gan; post (q(z|a,s)) for vae; ae_head when ae_state_weight > 0; f_enc when f_encoder = "state"; gen_ema (a frozen copy of gen,
     updated as a moving average by train/fit.py, sampled from by sample/trained_run.py) when cfg.ema > 0. Initialised from cfg.seed."""
     torch.manual_seed(cfg.seed)
     f = cfg.feature_dim
@@ -44,8 +44,11 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:
         models["disc"] = Discriminator(f, sizes.action_dim, cfg.hidden, cfg.d_action_scale)
+    targets = readout_width(StateGeometry.of(sizes.state_layout, sizes.state_dim))
     if cfg.ae_state_weight > 0:  # stage 1's state head (train/steps.py, ae_step)
-        models["ae_head"] = mlp([f, cfg.hidden, readout_width(StateGeometry.of(sizes.state_layout, sizes.state_dim))])
+        models["ae_head"] = mlp([f, cfg.hidden, targets])
+    if cfg.f_encoder == "state":  # F's own encoder, trained in stage 1 on the state alone
+        models["f_enc"] = ConvStateEncoder(sizes.image_size, f, targets, cfg.hidden)
     if cfg.ema > 0:
         models["gen_ema"] = copy.deepcopy(models["gen"]).requires_grad_(False)
     return nn.ModuleDict(models)

@@ -27,17 +27,22 @@ def tensor_to_images(x: torch.Tensor):
     return x.clamp(-1, 1).add(1).mul(127.5).round().to(torch.uint8).permute(0, 2, 3, 1).cpu().numpy()
 
 
+def conv_stack(image_size: int, width: int) -> tuple[nn.Sequential, int, int]:
+    """(the encoder's strided convolutions pooled to GRID x GRID, its output channels, its number of halvings)."""
+    downs = max(1, int(math.log2(image_size // GRID)))
+    layers, channels = [], 3
+    for k in range(downs):
+        out = min(width * 2**k, 64)
+        layers += [nn.Conv2d(channels, out, 4, stride=2, padding=1), nn.LeakyReLU(0.2)]
+        channels = out
+    return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(GRID)), channels, downs
+
+
 class ConvAutoencoder(nn.Module):
     def __init__(self, image_size: int, feature_dim: int, width: int = 16):
         super().__init__()
         self.image_size, self.feature_dim = image_size, feature_dim
-        downs = max(1, int(math.log2(image_size // GRID)))
-        layers, channels = [], 3
-        for k in range(downs):
-            out = min(width * 2**k, 64)
-            layers += [nn.Conv2d(channels, out, 4, stride=2, padding=1), nn.LeakyReLU(0.2)]
-            channels = out
-        self.encoder_conv = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(GRID))
+        self.encoder_conv, channels, downs = conv_stack(image_size, width)
         self.encoder_fc = nn.Linear(channels * GRID * GRID, feature_dim)
         self.decoder_fc = nn.Sequential(nn.Linear(feature_dim, channels * GRID * GRID), nn.LeakyReLU(0.2))
         ups = []
@@ -64,6 +69,25 @@ class ConvAutoencoder(nn.Module):
         """The reconstruction; with_feature: (reconstruction, feature)."""
         f = self.encode(x)
         return (self.decode(f), f) if with_feature else self.decode(f)
+
+
+class ConvStateEncoder(nn.Module):
+    """The forward model's own image encoder (`f_encoder = "state"`): the autoencoder's convolutions and
+    layer-normalised feature, trained in stage 1 to regress the true state through `head` (no decoder)."""
+
+    def __init__(self, image_size: int, feature_dim: int, target_width: int, hidden: int = 128, width: int = 16):
+        super().__init__()
+        self.feature_dim = feature_dim
+        self.conv, channels, _ = conv_stack(image_size, width)
+        self.fc = nn.Linear(channels * GRID * GRID, feature_dim)
+        self.head = nn.Sequential(nn.Linear(feature_dim, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, target_width))
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return F.layer_norm(self.fc(self.conv(x).flatten(1)), (self.feature_dim,))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The state read out of the image (the readout target of models/dynamics.py)."""
+        return self.head(self.encode(x))
 
 
 class MlpAutoencoder(nn.Module):

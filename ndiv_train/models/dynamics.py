@@ -86,7 +86,8 @@ class ForwardDynamics(nn.Module):
         self.geometry = geometry or StateGeometry(state_dim)
         self.net = mlp([feature_dim + action_dim, hidden, hidden, hidden, state_dim + image_feature_dim])
         if mode == "residual":
-            self.readout = mlp([feature_dim, hidden, hidden, readout_width(self.geometry)])
+            with torch.random.fork_rng(devices=[]):  # the nets built after F keep the initial weights they get without it
+                self.readout = mlp([feature_dim, hidden, hidden, readout_width(self.geometry)])
             # physical state mean and std (the trainer's standardiser) and the motion's scale per dim,
             # set from the training file by set_scales and saved with the weights
             self.register_buffer("mean", torch.zeros(state_dim))

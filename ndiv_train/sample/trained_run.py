@@ -53,15 +53,16 @@ class TrainedRun:
 
     # --- state features -----------------------------------------------------------------------
     @torch.no_grad()
-    def features(self, states, images) -> torch.Tensor:
-        """(M, feature_dim) encoder features of M states (the conditioning of G, D and F)."""
+    def features(self, states, images, encoder: str = "ae") -> torch.Tensor:
+        """(M, feature_dim) encoder features of M states: the conditioning of G and D (and of F, unless
+        the run has F's own encoder: encoder="f_enc")."""
         states = torch.as_tensor(np.asarray(states, np.float32), device=self.device)
         images = np.asarray(images, np.uint8)
         if self.config.state_encoder == "conv" and images.shape[1:3] != (self.info.image_size,) * 2:
             raise NdivError(f"state images are {images.shape[1]}x{images.shape[2]}, this run was trained on "
                             f"{self.info.image_size}x{self.info.image_size}")
         x = ae_input(self.config.state_encoder, torch.as_tensor(images, device=self.device), states, self.state_norm)
-        return self.nets["ae"].encode(x)
+        return self.nets[encoder].encode(x)
 
     def draw_latents(self, m: int, n: int, rng=None) -> np.ndarray:
         return draw_latents_numpy(self.method, (m, n, self.config.latent_dim), np.random.default_rng(rng),
@@ -80,7 +81,7 @@ class TrainedRun:
 
     @torch.no_grad()
     def _dynamics(self, states, images, actions):
-        feature = self.features(states, images)
+        feature = self.features(states, images, "f_enc" if "f_enc" in self.nets else "ae")
         actions = np.asarray(actions, np.float32)
         for i in range(0, actions.shape[1], CHUNK):
             yield self.nets["dyn"](feature, torch.as_tensor(actions[:, i:i + CHUNK], device=self.device))

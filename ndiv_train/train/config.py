@@ -22,6 +22,7 @@ METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
 LR_DECAYS = ("none", "linear")
 DYNAMICS = ("direct", "residual")
+F_ENCODERS = ("shared", "state")
 MAX_INT = 2**31 - 1  # every int field (steps, sizes, seed) fits the 32-bit counters and seeds it feeds
 
 
@@ -45,6 +46,8 @@ class TrainConfig:
     states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
     samples_per_state: int = 32  # N latents (and N real actions) per state and step
     f_samples_per_state: int = 32  # F's rows per state and step: the first of the step's N real rows (all when N is less)
+    f_encoder: str = "shared"  # shared: F reads the autoencoder's feature, as G and D do; state: F has its own image
+    # encoder, trained in stage 1 to regress the true state (conv runs only; models/autoencoder.py, docs/training.md)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
     # motion (in the object's frame where the state has a pose) to the current state read from the feature (models/dynamics.py)
     lr_ae: float = 1e-3
@@ -102,6 +105,10 @@ class TrainConfig:
             raise NdivError(f"unknown method {self.method!r} (choose one of {', '.join(METHODS)})")
         if self.state_encoder not in STATE_ENCODERS:
             raise NdivError(f"unknown state_encoder {self.state_encoder!r} (choose one of {', '.join(STATE_ENCODERS)})")
+        if self.f_encoder not in F_ENCODERS:
+            raise NdivError(f"unknown f_encoder {self.f_encoder!r} (choose one of {', '.join(F_ENCODERS)})")
+        if self.f_encoder == "state" and self.state_encoder != "conv":
+            raise NdivError("f_encoder = state is an image encoder: it needs state_encoder = conv")
         if self.dynamics not in DYNAMICS:
             raise NdivError(f"unknown dynamics {self.dynamics!r} (choose one of {', '.join(DYNAMICS)})")
         if self.lr_decay not in LR_DECAYS:

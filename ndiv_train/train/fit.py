@@ -34,9 +34,9 @@ class FitResult:
 def make_optimizers(cfg, nets) -> dict:
     gan_betas = (cfg.beta1, cfg.beta2)
     gen_params = list(nets["gen"].parameters()) + (list(nets["post"].parameters()) if "post" in nets else [])
+    stage1 = [p for name in ("ae", "ae_head", "f_enc") if name in nets for p in nets[name].parameters()]
     opts = {
-        "ae": torch.optim.Adam(list(nets["ae"].parameters()) + (list(nets["ae_head"].parameters()) if "ae_head" in nets else []),
-                               lr=cfg.lr_ae),
+        "ae": torch.optim.Adam(stage1, lr=cfg.lr_ae),
         "gen": torch.optim.Adam(gen_params, lr=cfg.lr_g, betas=gan_betas),
         "dyn": torch.optim.Adam(nets["dyn"].parameters(), lr=cfg.lr_f),
     }
@@ -94,7 +94,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
                 stage, out = "ae", ae_step(cfg, data, trained, opts, gen)
             else:
                 if feats is None:  # stage boundary, or a resume inside stage 2: same encoder, same features
-                    feats = cache_features(cfg, data, unwrap(nets["ae"]))
+                    feats = cache_features(cfg, data, unwrap(nets["ae"]), unwrap(nets["f_enc"]) if "f_enc" in nets else None)
                 stage = cfg.method
                 set_lr(cfg, opts, cfg.lr_factor(step))
                 step_fn = vae_step if cfg.method == "vae" else gan_step

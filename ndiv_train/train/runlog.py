@@ -17,7 +17,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-COLUMNS = ("step", "stage", "time_s", "ae", "d", "g", "ndiv", "ms", "rec", "kl", "f", "ae_state")
+COLUMNS = ("step", "stage", "time_s", "ae", "d", "g", "ndiv", "ms", "rec", "kl", "f", "ae_state", "f_enc")
 
 
 class CsvLog:

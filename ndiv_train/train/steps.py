@@ -51,6 +51,11 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
         readout = losses.l2_loss(nets["ae_head"](feature), target)
         loss = recon + cfg.ae_state_weight * readout
         out = {"ae": recon.detach(), "ae_state": readout.detach()}
+    if "f_enc" in nets:  # F's own encoder: the state, read out of the same images
+        geometry = StateGeometry.of(data.info.state_layout, data.info.state_dim)
+        f_loss = losses.l2_loss(nets["f_enc"](x), readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std))
+        loss = loss + f_loss
+        out["f_enc"] = f_loss.detach()
     opts["ae"].zero_grad(set_to_none=True)
     loss.backward()
     opts["ae"].step()
@@ -113,7 +118,7 @@ def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
     f_samples_per_state of each state's rows (drawn uniformly, so any of them are a uniform sample):
     F needs no more rows than the baselines' 32 per state, however many the generative model draws."""
     rows = rows[:, : cfg.f_samples_per_state].reshape(-1)
-    feature = feats["state"][data.state_index[rows]]
+    feature = feats["f_state"][data.state_index[rows]]
     pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows])
     target = data.state_norm.forward(data.next_state[rows])
     if cfg.dynamics == "residual":  # the motion, and the readout of the current state from every known image
@@ -132,18 +137,23 @@ def readout_loss(cfg, data, feats, dyn, rows: torch.Tensor) -> torch.Tensor:
     """The residual F's readout against the true states: the step's training states and its rows' next
     states (every image of the file whose state is known)."""
     states = data.state_index[rows]
-    feature = torch.cat([feats["state"][states], feats["next"][rows]])
+    feature = torch.cat([feats["f_state"][states], feats["f_next"][rows]])
     truth = torch.cat([data.states_state[states], data.next_state[rows]])
     return dyn.readout_loss(feature, truth)
 
 
 @torch.no_grad()
-def cache_features(cfg, data, ae, chunk: int = 256) -> dict:
-    """State features of every state and of every training row's next state, with the trained encoder."""
-    def encode(images, vectors):
-        parts = [ae.encode(ae_input(cfg.state_encoder, images[i:i + chunk], vectors[i:i + chunk], data.state_norm))
+def cache_features(cfg, data, ae, f_enc=None, chunk: int = 256) -> dict:
+    """State features of every state and of every training row's next state, with the trained encoder
+    (`state`, `next`), and F's (`f_state`, `f_next`: its own encoder's where it has one, else the same)."""
+    def encode(net, images, vectors):
+        parts = [net.encode(ae_input(cfg.state_encoder, images[i:i + chunk], vectors[i:i + chunk], data.state_norm))
                  for i in range(0, len(images), chunk)]
         return torch.cat(parts)
 
-    return {"state": encode(data.states_image, data.states_state),
-            "next": encode(data.next_image, data.next_state)}
+    out = {"state": encode(ae, data.states_image, data.states_state),
+           "next": encode(ae, data.next_image, data.next_state)}
+    if f_enc is None:
+        return out | {"f_state": out["state"], "f_next": out["next"]}
+    return out | {"f_state": encode(f_enc, data.states_image, data.states_state),
+                  "f_next": encode(f_enc, data.next_image, data.next_state)}
