@@ -289,15 +289,16 @@ def test_conditioning_noise_is_drawn_only_when_asked_for():
 
 def test_fs_own_encoder_leaves_the_autoencoder_g_and_d_bit_identical(tiny, tmp_path):
     """f_encoder = state adds an encoder that only F reads: the autoencoder, G, D and the EMA are unchanged."""
-    for name, extra in (("shared", {}), ("state", {"f_encoder": "state", "dynamics": "residual"})):
-        train(tiny, tmp_path / name, method="ndiv", ae_steps=90, steps=30, checkpoint_every=90, **extra)
+    for name, extra in (("shared", {}), ("state", {"f_encoder": "state", "f_encoder_steps": 130, "dynamics": "residual"})):
+        train(tiny, tmp_path / name, method="ndiv", ae_steps=90, steps=30, checkpoint_every=130 if extra else 90, **extra)
     a, b = _final_models(tmp_path / "shared"), _final_models(tmp_path / "state")
     for name in ("ae", "gen", "disc", "gen_ema"):
         for key, value in a[name].items():
             assert torch.equal(value, b[name][key]), f"{name}.{key}"
     assert "f_enc" in b and "f_enc" not in a
     log = read_log(tmp_path / "state" / "metrics.csv")
-    assert len([r for r in log if r["f_enc"]]) == 18  # its loss is logged through stage 1 (90 steps, every 5)
+    assert len([r for r in log if r["f_enc"]]) == 26  # its loss is logged through stage 1 (130 steps, every 5)
+    assert {r["stage"] for r in log} == {"ae", "f_enc", "ndiv"} and int(log[-1]["step"]) == 160
     at_stage_end, final = (load_checkpoint(p)["models"]["f_enc"] for p in list_checkpoints(tmp_path / "state"))
     assert all(torch.equal(at_stage_end[k], final[k]) for k in final)  # stage 2 never moves it
     run = load_run(tmp_path / "state")

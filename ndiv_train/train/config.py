@@ -48,6 +48,9 @@ class TrainConfig:
     f_samples_per_state: int = 32  # F's rows per state and step: the first of the step's N real rows (all when N is less)
     f_encoder: str = "shared"  # shared: F reads the autoencoder's feature, as G and D do; state: F has its own image
     # encoder, trained in stage 1 to regress the true state (conv runs only; models/autoencoder.py, docs/training.md)
+    f_encoder_steps: int = 0  # with f_encoder = state, stage 1 lasts max(ae_steps, this): the autoencoder trains in
+    # its first ae_steps, F's encoder throughout (its extra steps draw from a stream of their own, so G and D see
+    # the same random numbers as without them)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
     # motion (in the object's frame where the state has a pose) to the current state read from the feature (models/dynamics.py)
     lr_ae: float = 1e-3
@@ -76,7 +79,12 @@ class TrainConfig:
 
     @property
     def total_steps(self) -> int:
-        return self.ae_steps + self.steps
+        return self.stage1_steps + self.steps
+
+    @property
+    def stage1_steps(self) -> int:
+        """Stage 1's length: the autoencoder's steps, or F's encoder's where it trains longer."""
+        return max(self.ae_steps, self.f_encoder_steps) if self.f_encoder == "state" else self.ae_steps
 
     @property
     def latent_width(self) -> int:
@@ -91,14 +99,14 @@ class TrainConfig:
     def ema_decay(self, step: int) -> float:
         """The moving average's decay after 0-based global `step`: min(ema, (1 + k) / (10 + k)) with k
         the stage-2 step, so the average forgets the initial weights within a short run too."""
-        k = step - self.ae_steps
+        k = step - self.stage1_steps
         return min(self.ema, (1 + k) / (10 + k))
 
     def lr_factor(self, step: int) -> float:
         """Multiplier of lr_g, lr_d and lr_f at 0-based global `step` (1 during stage 1)."""
-        if self.lr_decay == "none" or step < self.ae_steps or self.steps == 0:
+        if self.lr_decay == "none" or step < self.stage1_steps or self.steps == 0:
             return 1.0
-        return 1.0 - (step - self.ae_steps) / self.steps
+        return 1.0 - (step - self.stage1_steps) / self.steps
 
     def check(self) -> "TrainConfig":
         if self.method not in METHODS:
@@ -125,7 +133,7 @@ class TrainConfig:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
         for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise",
-                     "ae_state_weight", "cond_noise"):
+                     "ae_state_weight", "cond_noise", "f_encoder_steps"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

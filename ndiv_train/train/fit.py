@@ -18,7 +18,7 @@ from ndiv_train.train.data import TrainingData
 from ndiv_train.models import Sizes, build_models, update_ema
 from ndiv_train.train.runlog import RunLog, format_losses, progress_bar
 from ndiv_train.train.runs import RunPlan, run_folder, write_run_files
-from ndiv_train.train.steps import ae_step, cache_features, dynamics_step, gan_step, unwrap, vae_step
+from ndiv_train.train.steps import ae_step, cache_features, dynamics_step, f_encoder_step, gan_step, unwrap, vae_step
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,8 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
         for step in range(start, cfg.total_steps):
             if step < cfg.ae_steps:
                 stage, out = "ae", ae_step(cfg, data, trained, opts, gen)
+            elif step < cfg.stage1_steps:
+                stage, out = "f_enc", f_encoder_step(cfg, data, trained, opts, step)
             else:
                 if feats is None:  # stage boundary, or a resume inside stage 2: same encoder, same features
                     feats = cache_features(cfg, data, unwrap(nets["ae"]), unwrap(nets["f_enc"]) if "f_enc" in nets else None)
@@ -112,7 +114,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
             done = step + 1
             if ctx.is_main:
                 bar.update(task, completed=done, description=stage, losses=format_losses(losses))
-                if done % cfg.log_every == 0 or done == cfg.total_steps or done == cfg.ae_steps:
+                if done % cfg.log_every == 0 or done == cfg.total_steps or done in (cfg.ae_steps, cfg.stage1_steps):
                     log.write(done, stage, time.perf_counter() - t0, losses)
             if done % cfg.checkpoint_every == 0 or done == cfg.total_steps:
                 rng = ddp.gather(gen.get_state(), ctx)

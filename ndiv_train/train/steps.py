@@ -31,15 +31,37 @@ def conditioning(cfg, feats, state_rows: torch.Tensor, gen) -> torch.Tensor:
     return feature + cfg.cond_noise * torch.randn(feature.shape, generator=gen).to(feature.device)
 
 
-def ae_step(cfg, data, nets, opts, gen) -> dict:
-    """Reconstruct a batch of state and next-state inputs (images or vectors), L2."""
+def stage1_batch(cfg, data, gen) -> tuple[torch.Tensor, torch.Tensor]:
+    """(encoder inputs, true states) of ae_batch images drawn from the states table and the next states."""
     n_states = len(data.states_state)
     pick = torch.randint(0, n_states + data.num_rows, (cfg.ae_batch,), generator=gen).to(data.action.device)
     from_states = pick < n_states
     s_row, n_row = pick.clamp(max=n_states - 1), (pick - n_states).clamp(min=0)
     images = torch.where(from_states[:, None, None, None], data.states_image[s_row], data.next_image[n_row])
     vectors = torch.where(from_states[:, None], data.states_state[s_row], data.next_state[n_row])
-    x = ae_input(cfg.state_encoder, images, vectors, data.state_norm)
+    return ae_input(cfg.state_encoder, images, vectors, data.state_norm), vectors
+
+
+def f_encoder_loss(data, nets, x: torch.Tensor, vectors: torch.Tensor) -> torch.Tensor:
+    """F's own encoder against the true states of its images (the readout target)."""
+    geometry = StateGeometry.of(data.info.state_layout, data.info.state_dim)
+    return losses.l2_loss(nets["f_enc"](x), readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std))
+
+
+def f_encoder_step(cfg, data, nets, opts, step: int) -> dict:
+    """A stage-1 step of F's own encoder alone (after the autoencoder's ae_steps). Its batch comes from a
+    generator seeded by (seed, step), not from the run's: stateless, so a resume needs nothing saved."""
+    x, vectors = stage1_batch(cfg, data, torch.Generator().manual_seed(cfg.seed * 1_000_003 + step))
+    loss = f_encoder_loss(data, nets, x, vectors)
+    opts["ae"].zero_grad(set_to_none=True)  # the autoencoder's gradients stay None: Adam leaves it alone
+    loss.backward()
+    opts["ae"].step()
+    return {"f_enc": loss.detach()}
+
+
+def ae_step(cfg, data, nets, opts, gen) -> dict:
+    """Reconstruct a batch of state and next-state inputs (images or vectors), L2."""
+    x, vectors = stage1_batch(cfg, data, gen)
     if cfg.ae_state_weight == 0:
         loss = losses.l2_loss(nets["ae"](x), x)
         out = {"ae": loss.detach()}
@@ -52,8 +74,7 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
         loss = recon + cfg.ae_state_weight * readout
         out = {"ae": recon.detach(), "ae_state": readout.detach()}
     if "f_enc" in nets:  # F's own encoder: the state, read out of the same images
-        geometry = StateGeometry.of(data.info.state_layout, data.info.state_dim)
-        f_loss = losses.l2_loss(nets["f_enc"](x), readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std))
+        f_loss = f_encoder_loss(data, nets, x, vectors)
         loss = loss + f_loss
         out["f_enc"] = f_loss.detach()
     opts["ae"].zero_grad(set_to_none=True)
