@@ -304,3 +304,19 @@ def test_fs_own_encoder_leaves_the_autoencoder_g_and_d_bit_identical(tiny, tmp_p
     run = load_run(tmp_path / "state")
     s, img, _ = run.load_states(tiny)
     assert np.isfinite(run.predict_next_state(s, img, run.sample_actions(s, img, 4, rng=0))).all()
+
+
+def test_a_run_resumed_inside_fs_encoder_steps_equals_uninterrupted(tiny, tmp_path):
+    """Stage 1's extra steps of F's own encoder draw from (seed, step): a resume there needs nothing more saved."""
+    cfg = dict(method="ndiv", ae_steps=10, f_encoder="state", f_encoder_steps=30, dynamics="residual", steps=20,
+               checkpoint_every=10, keep_checkpoints=10)
+    train(tiny, tmp_path / "full", **cfg)
+    shutil.copytree(tmp_path / "full", tmp_path / "part")
+    for path in list_checkpoints(tmp_path / "part"):
+        if int(load_checkpoint(path)["step"]) > 20:  # back to step 20: inside F's encoder's own steps
+            path.unlink()
+    fit(plan_run(None, tmp_path / "part", True, {}), progress=False)
+    full, part = _final_models(tmp_path / "full"), _final_models(tmp_path / "part")
+    for net in full:
+        for name, value in full[net].items():
+            assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"
