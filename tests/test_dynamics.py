@@ -82,3 +82,14 @@ def test_the_motion_scale_and_the_wrapped_loss():
 def test_the_direct_form_has_no_readout_and_no_buffers():
     dyn = ForwardDynamics(4, 2, 3, 5, 8)
     assert set(dyn.state_dict()) == {k for k in dyn.state_dict() if k.startswith("net.")}
+
+
+def test_the_action_only_motion_ignores_the_feature():
+    g = StateGeometry.of(ROLLER, 3)
+    dyn = ForwardDynamics(4, 2, 3, 0, 8, "residual_action", g)
+    dyn.read_state = lambda feature: torch.tensor([0.1, 0.2, 0.3]).expand(*feature.shape[:-1], 3)
+    action = torch.tensor([[0.5, -0.5], [0.5, -0.5]])
+    feature = torch.tensor([[0.0, 0.0, 0.0, 0.0], [5.0, -3.0, 2.0, 1.0]])  # two features, one action
+    nxt, _ = dyn(feature, action)
+    assert torch.equal(nxt[0], nxt[1])  # the same motion, added to the same read-out state
+    assert not torch.equal(nxt[0], (torch.tensor([0.1, 0.2, 0.3]) - dyn.mean) / dyn.std)  # and it does move

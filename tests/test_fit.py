@@ -266,8 +266,9 @@ def test_fs_row_subset_leaves_g_and_d_bit_identical(tiny, tmp_path):
     assert any(not torch.equal(v, runs[2]["dyn"][k]) for k, v in runs[8]["dyn"].items())  # F itself did change
 
 
-def test_a_residual_forward_model_and_a_state_head_train_and_predict(tiny, tmp_path):
-    train(tiny, tmp_path / "r", method="ndiv", ae_steps=20, steps=40, dynamics="residual", ae_state_weight=1.0)
+@pytest.mark.parametrize("dynamics", ["residual", "residual_action"])
+def test_a_residual_forward_model_and_a_state_head_train_and_predict(tiny, tmp_path, dynamics):
+    train(tiny, tmp_path / "r", method="ndiv", ae_steps=20, steps=40, dynamics=dynamics, ae_state_weight=1.0)
     log = read_log(tmp_path / "r" / "metrics.csv")
     assert any(r["ae_state"] for r in log if r["stage"] == "ae") and all(r["f"] for r in log if r["stage"] == "ndiv")
     run = load_run(tmp_path / "r")

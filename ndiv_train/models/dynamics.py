@@ -11,6 +11,9 @@ Two forms (`dynamics` in the config):
   its own frame is a function of the action alone, wherever it lies and however it is turned. Angle
   fields are read out as (cos, sin) and their differences wrapped, so a heading near -pi and one near pi
   are near. The state's fields come from the file's `state_layout` (specs/dataset.md).
+- `residual_action`: as `residual`, the motion predicted from the action alone (an MLP on the action;
+  the feature still gives the current state and the next image's feature): a rigid object's motion in
+  its own frame is a function of the action, so F need not learn to ignore 16 feature inputs.
 """
 from __future__ import annotations
 
@@ -20,8 +23,6 @@ import torch
 from torch import nn
 
 from ndiv_train.models.generator import mlp
-
-DYNAMICS = ("direct", "residual")
 
 
 @dataclass(frozen=True)
@@ -85,9 +86,11 @@ class ForwardDynamics(nn.Module):
         self.state_dim, self.mode = state_dim, mode
         self.geometry = geometry or StateGeometry(state_dim)
         self.net = mlp([feature_dim + action_dim, hidden, hidden, hidden, state_dim + image_feature_dim])
-        if mode == "residual":
+        if mode != "direct":
             with torch.random.fork_rng(devices=[]):  # the nets built after F keep the initial weights they get without it
                 self.readout = mlp([feature_dim, hidden, hidden, readout_width(self.geometry)])
+                if mode == "residual_action":  # the motion of the state from the action alone
+                    self.motion_net = mlp([action_dim, hidden, hidden, hidden, state_dim])
             # physical state mean and std (the trainer's standardiser) and the motion's scale per dim,
             # set from the training file by set_scales and saved with the weights
             self.register_buffer("mean", torch.zeros(state_dim))
@@ -130,7 +133,7 @@ class ForwardDynamics(nn.Module):
         if self.mode == "direct":
             return out[..., : self.state_dim], image_feature
         current = self.read_state(feature).detach()  # the readout learns from its own loss only
-        move = out[..., : self.state_dim] * self.motion
+        move = (self.motion_net(action) if self.mode == "residual_action" else out[..., : self.state_dim]) * self.motion
         g = self.geometry
         if g.position is not None:  # the position's motion is given in the object's frame
             x, y = g.position

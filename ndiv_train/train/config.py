@@ -21,7 +21,7 @@ from ndiv_data.io.atomic import write_text_atomic
 METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
 LR_DECAYS = ("none", "linear")
-DYNAMICS = ("direct", "residual")
+DYNAMICS = ("direct", "residual", "residual_action")
 F_ENCODERS = ("shared", "state")
 MAX_INT = 2**31 - 1  # every int field (steps, sizes, seed) fits the 32-bit counters and seeds it feeds
 
@@ -52,7 +52,8 @@ class TrainConfig:
     # its first ae_steps, F's encoder throughout (its extra steps draw from a stream of their own, so G and D see
     # the same random numbers as without them)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
-    # motion (in the object's frame where the state has a pose) to the current state read from the feature (models/dynamics.py)
+    # motion (in the object's frame where the state has a pose) to the current state read from the feature;
+    # residual_action: the same, the motion predicted from the action alone (a rigid object's, in its frame; models/dynamics.py)
     lr_ae: float = 1e-3
     lr_g: float = 3e-4
     lr_d: float = 3e-4

@@ -71,7 +71,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
     data = TrainingData(plan.data_path, ctx.device, plan.info)
     sizes = Sizes(data.info.action_dim, data.info.state_dim, data.info.image_size, data.info.state_layout)
     nets = build_models(cfg, sizes).to(ctx.device)
-    if cfg.dynamics == "residual":
+    if cfg.dynamics != "direct":
         nets["dyn"].set_scales(data.state_norm.mean, data.state_norm.std, data.states_state[data.state_index],
                                data.next_state)
     opts = make_optimizers(cfg, nets)

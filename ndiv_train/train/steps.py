@@ -142,7 +142,7 @@ def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
     feature = feats["f_state"][data.state_index[rows]]
     pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows])
     target = data.state_norm.forward(data.next_state[rows])
-    if cfg.dynamics == "residual":  # the motion, and the readout of the current state from every known image
+    if cfg.dynamics != "direct":  # the motion, and the readout of the current state from every known image
         loss = unwrap(nets["dyn"]).loss(pred_state, target) + readout_loss(cfg, data, feats, unwrap(nets["dyn"]), rows)
     else:
         loss = losses.l2_loss(pred_state, target)
