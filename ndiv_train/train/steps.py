@@ -42,10 +42,15 @@ def stage1_batch(cfg, data, gen) -> tuple[torch.Tensor, torch.Tensor]:
     return ae_input(cfg.state_encoder, images, vectors, data.state_norm), vectors
 
 
-def f_encoder_loss(data, nets, x: torch.Tensor, vectors: torch.Tensor) -> torch.Tensor:
-    """F's own encoder against the true states of its images (the readout target)."""
+def state_target(data, vectors: torch.Tensor) -> torch.Tensor:
+    """What a stage-1 state head regresses for these true states (models/dynamics.py, readout_target)."""
     geometry = StateGeometry.of(data.info.state_layout, data.info.state_dim)
-    return losses.l2_loss(nets["f_enc"](x), readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std))
+    return readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std)
+
+
+def f_encoder_loss(data, nets, x: torch.Tensor, vectors: torch.Tensor) -> torch.Tensor:
+    """F's own encoder against the true states of its images."""
+    return losses.l2_loss(nets["f_enc"](x), state_target(data, vectors))
 
 
 def f_encoder_step(cfg, data, nets, opts, step: int) -> dict:
@@ -68,9 +73,7 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
     else:  # the feature also reads out the true state, through a head used in stage 1 only
         decoded, feature = nets["ae"](x, with_feature=True)
         recon = losses.l2_loss(decoded, x)
-        geometry = StateGeometry.of(data.info.state_layout, data.info.state_dim)
-        target = readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std)
-        readout = losses.l2_loss(nets["ae_head"](feature), target)
+        readout = losses.l2_loss(nets["ae_head"](feature), state_target(data, vectors))
         loss = recon + cfg.ae_state_weight * readout
         out = {"ae": recon.detach(), "ae_state": readout.detach()}
     if "f_enc" in nets:  # F's own encoder: the state, read out of the same images
