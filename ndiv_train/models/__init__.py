@@ -12,8 +12,7 @@ from ndiv_train.models.autoencoder import ConvAutoencoder, ConvStateEncoder, Mlp
 from ndiv_train.models.cvae import PosteriorEncoder
 from ndiv_train.models.discriminator import Discriminator
 from ndiv_train.models.dynamics import ForwardDynamics, StateGeometry, readout_width
-from ndiv_train.models.generator import mlp
-from ndiv_train.models.generator import Generator
+from ndiv_train.models.generator import Generator, mlp
 
 
 @dataclass(frozen=True)
@@ -29,6 +28,7 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     updated as a moving average by train/fit.py, sampled from by sample/trained_run.py) when cfg.ema > 0. Initialised from cfg.seed."""
     torch.manual_seed(cfg.seed)
     f = cfg.feature_dim
+    geometry = StateGeometry.of(sizes.state_layout, sizes.state_dim)
     if cfg.state_encoder == "conv":
         ae = ConvAutoencoder(sizes.image_size, f)
     else:
@@ -38,13 +38,13 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
         "ae": ae,
         "gen": Generator(f, cfg.latent_width, sizes.action_dim, cfg.hidden),
         "dyn": ForwardDynamics(f, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden, cfg.dynamics,
-                               StateGeometry.of(sizes.state_layout, sizes.state_dim)),
+                               geometry),
     }
     if cfg.method == "vae":
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:
         models["disc"] = Discriminator(f, sizes.action_dim, cfg.hidden, cfg.d_action_scale)
-    targets = readout_width(StateGeometry.of(sizes.state_layout, sizes.state_dim))
+    targets = readout_width(geometry)
     if cfg.ae_state_weight > 0:  # stage 1's state head (train/steps.py, ae_step)
         models["ae_head"] = mlp([f, cfg.hidden, targets])
     if cfg.f_encoder == "state":  # F's own encoder, trained in stage 1 on the state alone

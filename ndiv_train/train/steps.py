@@ -5,7 +5,7 @@ import torch
 
 from ndiv_train.train import losses
 from ndiv_train.models import ae_input, draw_latents
-from ndiv_train.models.dynamics import StateGeometry, readout_target
+from ndiv_train.models.dynamics import readout_target
 
 
 def unwrap(module):
@@ -42,15 +42,15 @@ def stage1_batch(cfg, data, gen) -> tuple[torch.Tensor, torch.Tensor]:
     return ae_input(cfg.state_encoder, images, vectors, data.state_norm), vectors
 
 
-def state_target(data, vectors: torch.Tensor) -> torch.Tensor:
-    """What a stage-1 state head regresses for these true states (models/dynamics.py, readout_target)."""
-    geometry = StateGeometry.of(data.info.state_layout, data.info.state_dim)
-    return readout_target(geometry, vectors, data.state_norm.mean, data.state_norm.std)
+def state_target(data, nets, vectors: torch.Tensor) -> torch.Tensor:
+    """What a stage-1 state head regresses for these true states (models/dynamics.py, readout_target), in
+    the state geometry F was built with."""
+    return readout_target(unwrap(nets["dyn"]).geometry, vectors, data.state_norm.mean, data.state_norm.std)
 
 
 def f_encoder_loss(data, nets, x: torch.Tensor, vectors: torch.Tensor) -> torch.Tensor:
     """F's own encoder against the true states of its images."""
-    return losses.l2_loss(nets["f_enc"](x), state_target(data, vectors))
+    return losses.l2_loss(nets["f_enc"](x), state_target(data, nets, vectors))
 
 
 def f_encoder_step(cfg, data, nets, opts, step: int) -> dict:
@@ -73,7 +73,7 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
     else:  # the feature also reads out the true state, through a head used in stage 1 only
         decoded, feature = nets["ae"](x, with_feature=True)
         recon = losses.l2_loss(decoded, x)
-        readout = losses.l2_loss(nets["ae_head"](feature), state_target(data, vectors))
+        readout = losses.l2_loss(nets["ae_head"](feature), state_target(data, nets, vectors))
         loss = recon + cfg.ae_state_weight * readout
         out = {"ae": recon.detach(), "ae_state": readout.detach()}
     if "f_enc" in nets:  # F's own encoder: the state, read out of the same images
