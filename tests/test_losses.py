@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from ndiv_train.train.losses import (d_hinge_loss, g_hinge_loss, kl_standard_normal, l2_loss, mode_seeking_loss,
-                               ndiv_loss, pairwise_distance, row_normalized, vae_loss)
+                               ndiv_loss, ndiv_loss_fused, pairwise_distance, row_normalized, vae_loss)
 
 
 def test_pairwise_distance_values():
@@ -58,21 +58,27 @@ def _formula_with_constant_normaliser(z: np.ndarray, a: np.ndarray, a_norm: np.n
     return float((h.sum() - np.trace(h)) / (n * n - n))
 
 
-def test_gradient_equals_the_formula_with_a_constant_normaliser():
-    rng = np.random.default_rng(1)
-    z = rng.random((5, 3))
-    a0 = rng.normal(size=(5, 2)) * 0.3
-    a = torch.tensor(a0, requires_grad=True)
-    ndiv_loss(torch.tensor(z), a, alpha=0.8).backward()
-    dist0 = np.sqrt(((a0[:, None] - a0[None]) ** 2).sum(-1))
-    frozen = dist0.sum(1, keepdims=True)
-    numeric, eps = np.zeros_like(a0), 1e-6
+def _numeric_gradient(z: np.ndarray, a0: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Central differences of the formula in a, its row sums frozen at a0's (as the detach does)."""
+    frozen = np.sqrt(((a0[:, None] - a0[None]) ** 2).sum(-1)).sum(1, keepdims=True)
+    numeric = np.zeros_like(a0)
     for idx in np.ndindex(a0.shape):
         up, down = a0.copy(), a0.copy()
         up[idx] += eps
         down[idx] -= eps
         numeric[idx] = (_formula_with_constant_normaliser(z, up, frozen, 0.8)
                         - _formula_with_constant_normaliser(z, down, frozen, 0.8)) / (2 * eps)
+    return numeric
+
+
+@pytest.mark.parametrize("loss", [ndiv_loss, ndiv_loss_fused])
+def test_gradient_equals_the_formula_with_a_constant_normaliser(loss):
+    rng = np.random.default_rng(1)
+    z = rng.random((5, 3))
+    a0 = rng.normal(size=(5, 2)) * 0.3
+    a = torch.tensor(a0, requires_grad=True)
+    loss(torch.tensor(z), a, alpha=0.8).backward()
+    numeric = _numeric_gradient(z, a0)
     assert np.abs(numeric).max() > 1e-3  # the check is not vacuous
     np.testing.assert_allclose(a.grad.numpy(), numeric, atol=1e-7)
     # ... and differs from the gradient with the normaliser differentiated (so detach matters)
@@ -83,6 +89,33 @@ def test_gradient_equals_the_formula_with_a_constant_normaliser():
     mask = ~torch.eye(5, dtype=torch.bool)
     (torch.relu(0.8 * dz - da) * mask).sum().div(20).backward()
     assert not np.allclose(b.grad.numpy(), numeric, atol=1e-5)
+
+
+@pytest.mark.parametrize("shape", [(7, 2), (3, 9, 2), (2, 2, 6, 3)])
+def test_fused_ndiv_loss_equals_the_reference_in_value_and_gradient(shape):
+    torch.manual_seed(0)
+    z = torch.rand(*shape[:-1], 4, dtype=torch.float64)
+    a0 = torch.randn(*shape, dtype=torch.float64) * 0.4
+    a0[..., 1, :] = a0[..., 0, :]  # two identical samples: a zero distance, no gradient through it
+    values, grads = [], []
+    for loss in (ndiv_loss, ndiv_loss_fused):
+        a = a0.clone().requires_grad_()
+        value = loss(z, a, alpha=0.8)
+        (3.0 * value).backward()  # a non-unit upstream gradient
+        values.append(value.item())
+        grads.append(a.grad)
+    assert values[0] > 0 and values[1] == pytest.approx(values[0], rel=1e-12)
+    assert grads[0].abs().max() > 1e-3  # the check is not vacuous
+    torch.testing.assert_close(grads[1], grads[0], rtol=1e-10, atol=1e-12)
+
+
+def test_fused_ndiv_loss_of_a_collapsed_generator_is_finite():
+    a = torch.zeros(5, 2, requires_grad=True)
+    loss = ndiv_loss_fused(torch.rand(5, 3), a)
+    loss.backward()
+    assert loss.item() > 0 and torch.equal(a.grad, torch.zeros(5, 2))
+    with pytest.raises(ValueError, match="N >= 2"):
+        ndiv_loss_fused(torch.rand(1, 2), torch.rand(1, 2))
 
 
 def test_hinge_losses_hand_computed():

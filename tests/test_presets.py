@@ -56,3 +56,10 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
         plan_run(sparse, tmp_path / "g", False, {}, preset="nope")
     with pytest.raises(NdivError, match="--preset does not combine with --resume"):
         plan_run(sparse, tmp_path / "a", True, {}, preset="none")
+
+
+def test_a_saved_config_without_a_later_field_takes_the_value_it_trained_with():
+    saved = {k: v for k, v in TrainConfig().to_dict().items() if k != "ndiv_kernel"}  # saved before the field
+    assert TrainConfig().ndiv_kernel == "fused"
+    assert config_from_dict(saved, "old config.json").ndiv_kernel == "autograd"
+    assert config_from_dict(saved | {"ndiv_kernel": "fused"}, "config.json").ndiv_kernel == "fused"

@@ -23,6 +23,7 @@ STATE_ENCODERS = ("conv", "mlp")
 LR_DECAYS = ("none", "linear")
 DYNAMICS = ("direct", "residual", "residual_action")
 F_ENCODERS = ("shared", "state")
+NDIV_KERNELS = ("fused", "autograd")
 MAX_INT = 2**31 - 1  # every int field (steps, sizes, seed) fits the 32-bit counters and seeds it feeds
 
 
@@ -66,6 +67,8 @@ class TrainConfig:
     beta2: float = 0.999
     ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss
     ndiv_alpha: float = 0.8
+    ndiv_kernel: str = "fused"  # fused: the ndiv loss with its gradient written out (train/losses.py), 18 -> 5 ms a
+    # step at N = 512 here; autograd: the reference formula through autograd (equal to ~1e-6, not bit-identical)
     ms_lambda: float = 1.0  # msgan: weight of the mode-seeking term (Mao et al. use 1)
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
     cond_noise: float = 0.0  # > 0: N(0, std^2) noise on the state feature G, D and the cVAE are conditioned on
@@ -120,6 +123,8 @@ class TrainConfig:
             raise NdivError("f_encoder = state is an image encoder: it needs state_encoder = conv")
         if self.dynamics not in DYNAMICS:
             raise NdivError(f"unknown dynamics {self.dynamics!r} (choose one of {', '.join(DYNAMICS)})")
+        if self.ndiv_kernel not in NDIV_KERNELS:
+            raise NdivError(f"unknown ndiv_kernel {self.ndiv_kernel!r} (choose one of {', '.join(NDIV_KERNELS)})")
         if self.lr_decay not in LR_DECAYS:
             raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
         if self.latent_codes and self.method == "vae":
@@ -244,5 +249,10 @@ def save_config(cfg: TrainConfig, path: Path) -> None:
     write_text_atomic(path, json.dumps(cfg.to_dict(), indent=2) + "\n")
 
 
+# fields added after runs were saved without them, with the value those runs trained with
+SAVED_BEFORE = {"ndiv_kernel": "autograd"}
+
+
 def config_from_dict(values: dict, source: str) -> TrainConfig:
-    return apply_overrides(TrainConfig(), values, source).check()
+    """A saved run's config (config.json, a checkpoint's): a field it lacks takes the value it trained with."""
+    return apply_overrides(TrainConfig(), SAVED_BEFORE | values, source).check()

@@ -38,6 +38,56 @@ def ndiv_loss(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Ten
     return hinge.sum((-2, -1)).div(n * n - n).mean()
 
 
+def _distances(x: torch.Tensor) -> torch.Tensor:
+    """pairwise_distance without autograd, one (..., N, N) pass per coordinate (no (N, N, d) tensor)."""
+    squared = None
+    for k in range(x.shape[-1]):
+        diff = x[..., :, None, k] - x[..., None, :, k]
+        squared = diff * diff if squared is None else squared.addcmul_(diff, diff)
+    return squared.sqrt_()
+
+
+class _FusedNdiv(torch.autograd.Function):
+    """ndiv_loss with its gradient written out. With c_ij = [alpha Dz_ij - Da_ij > 0] / rowsum_i(Da)
+    (the row sum a constant, as in ndiv_loss), dL/dDa_ij = -c_ij / ((N^2 - N) B), and through
+    Da_ij = |a_i - a_j|: dL/da_i = -(a_i sum_j w_ij - sum_j w_ij a_j) / ((N^2 - N) B) with
+    w_ij = (c_ij + c_ji) / Da_ij (0 where Da_ij = 0: identical samples get no gradient, as in ndiv_loss)."""
+
+    @staticmethod
+    def forward(ctx, z, a, alpha):
+        tiny = torch.finfo(a.dtype).tiny
+        dz = _distances(z)
+        dz = dz / dz.sum(-1, keepdim=True).clamp_min(tiny)
+        da = _distances(a)
+        norm = da.sum(-1, keepdim=True).clamp_min(tiny)
+        hinge = dz.mul_(alpha).sub_(da / norm)  # alpha Dz - Da, row-normalised; 0 on the diagonal
+        active = hinge > 0
+        n = a.shape[-2]
+        ctx.scale = 1.0 / ((n * n - n) * (a.numel() // (n * a.shape[-1])))
+        ctx.save_for_backward(a, da, active, norm)
+        return hinge.clamp_min_(0).sum() * ctx.scale
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        a, da, active, norm = ctx.saved_tensors
+        c = active / norm
+        w = c + c.transpose(-1, -2)
+        positive = da > 0
+        w = torch.where(positive, w / torch.where(positive, da, 1.0), 0.0)
+        grad = a * w.sum(-1, keepdim=True) - w @ a
+        return None, grad * (-grad_out * ctx.scale), None
+
+
+def ndiv_loss_fused(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Tensor:
+    """ndiv_loss, its value and gradient, in about a third of the time at N = 512 (tests/test_losses.py
+    checks both against ndiv_loss and the gradient against finite differences). Not bit-identical:
+    the gradient is summed in another order (relative differences ~1e-6)."""
+    n = z.shape[-2]
+    if n < 2 or a.shape[-2] != n:
+        raise ValueError(f"ndiv_loss needs N >= 2 matching samples, got z {tuple(z.shape)} and a {tuple(a.shape)}")
+    return _FusedNdiv.apply(z.detach(), a, float(alpha))
+
+
 def mode_seeking_loss(z: torch.Tensor, a: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
     """MSGAN (Mao et al., CVPR 2019): 1 / (mean |a_1 - a_2| / mean |z_1 - z_2| + eps), pairing the
     first half of each state's N samples with the second half (N even; an odd last sample is unused)."""

@@ -108,7 +108,8 @@ def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
     out = {"d": d_loss.detach(), "g": g_adv.detach()}
     g_loss = g_adv
     if cfg.method == "ndiv":
-        nd = losses.ndiv_loss(z, fake, cfg.ndiv_alpha)
+        ndiv = losses.ndiv_loss_fused if cfg.ndiv_kernel == "fused" else losses.ndiv_loss
+        nd = ndiv(z, fake, cfg.ndiv_alpha)
         g_loss = g_adv + cfg.ndiv_lambda * nd
         out["ndiv"] = nd.detach()
     elif cfg.method == "msgan":
