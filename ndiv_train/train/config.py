@@ -67,8 +67,8 @@ class TrainConfig:
     beta2: float = 0.999
     ndiv_lambda: float = 10.0  # weight of the ndiv term in the generator loss
     ndiv_alpha: float = 0.8
-    ndiv_kernel: str = "fused"  # fused: the ndiv loss with its gradient written out (train/losses.py), 18 -> 5 ms a
-    # step at N = 512 here; autograd: the reference formula through autograd (equal to ~1e-6, not bit-identical)
+    ndiv_kernel: str = "fused"  # fused: the ndiv loss with its gradient written out (train/losses.py), a ball step
+    # 1.7x faster at N = 512 here; autograd: the reference formula through autograd (equal to ~1e-6, not bit-identical)
     ms_lambda: float = 1.0  # msgan: weight of the mode-seeking term (Mao et al. use 1)
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
     cond_noise: float = 0.0  # > 0: N(0, std^2) noise on the state feature G, D and the cVAE are conditioned on

@@ -79,7 +79,7 @@ class _FusedNdiv(torch.autograd.Function):
 
 
 def ndiv_loss_fused(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Tensor:
-    """ndiv_loss, its value and gradient, in about a third of the time at N = 512 (tests/test_losses.py
+    """ndiv_loss, its value and gradient, in about a quarter of the time at N = 512 (tests/test_losses.py
     checks both against ndiv_loss and the gradient against finite differences). Not bit-identical:
     the gradient is summed in another order (relative differences ~1e-6)."""
     n = z.shape[-2]
