@@ -94,16 +94,17 @@ def test_event_files_hold_the_csv_scalars(tiny, tmp_path):
         assert np.allclose([v for _, v in points], [v for _, v in from_csv], rtol=1e-5)
 
 
-def test_nan_guard_stops_and_keeps_the_last_good_checkpoint(tiny, tmp_path, monkeypatch):
-    real, calls = steps.losses.ndiv_loss, {"n": 0}
+@pytest.mark.parametrize("kernel, name", [("fused", "ndiv_loss_fused"), ("autograd", "ndiv_loss")])
+def test_nan_guard_stops_and_keeps_the_last_good_checkpoint(tiny, tmp_path, monkeypatch, kernel, name):
+    real, calls = getattr(steps.losses, name), {"n": 0}
 
     def poisoned(z, a, alpha=0.8):
         calls["n"] += 1
         return real(z, a, alpha) * (float("nan") if calls["n"] > 12 else 1.0)
 
-    monkeypatch.setattr(steps.losses, "ndiv_loss", poisoned)
+    monkeypatch.setattr(steps.losses, name, poisoned)
     with pytest.raises(NdivError, match=r"step 18: a loss is not finite .*step_0000015\.pt"):
-        train(tiny, tmp_path / "r", ae_steps=5, steps=30, checkpoint_every=5)
+        train(tiny, tmp_path / "r", ae_steps=5, steps=30, checkpoint_every=5, ndiv_kernel=kernel)
     assert [p.name for p in list_checkpoints(tmp_path / "r")][-1] == "step_0000015.pt"
     good = load_checkpoint(list_checkpoints(tmp_path / "r")[-1])
     assert all(torch.isfinite(v).all() for v in good["models"]["gen"].values())
