@@ -243,11 +243,8 @@ def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp
         pass
 
     def cleanup(_):
-        # raise_signal delivers to this thread at once (os.kill to the process may land on another of its
-        # threads and reach Python only after the write); the handler then runs inside the callback,
-        # where Python would swallow its exception
-        signal.raise_signal(signal.SIGINT)
-        sum(range(1000))
+        os.kill(os.getpid(), signal.SIGINT)
+        sum(range(1000))  # the handler runs inside the callback, where Python would swallow its exception
 
     def fill(f):
         handle = Handle()
