@@ -22,15 +22,21 @@ def row_normalized(d: torch.Tensor) -> torch.Tensor:
     return d / norm.clamp_min(torch.finfo(d.dtype).tiny)
 
 
+def _pair_count(z: torch.Tensor, a: torch.Tensor) -> int:
+    """N, the samples of each state, checked: the ndiv loss compares pairs of matching z and a."""
+    n = z.shape[-2]
+    if n < 2 or a.shape[-2] != n:
+        raise ValueError(f"ndiv_loss needs N >= 2 matching samples, got z {tuple(z.shape)} and a {tuple(a.shape)}")
+    return n
+
+
 def ndiv_loss(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Tensor:
     """Normalized diversification: mean over i != j of relu(alpha * Dz_ij - Da_ij).
 
     z (..., N, dz) latents and a (..., N, da) generated actions of ONE state per leading index;
     the loss is averaged over the N^2 - N off-diagonal pairs and over the leading (state) dims.
     """
-    n = z.shape[-2]
-    if n < 2 or a.shape[-2] != n:
-        raise ValueError(f"ndiv_loss needs N >= 2 matching samples, got z {tuple(z.shape)} and a {tuple(a.shape)}")
+    n = _pair_count(z, a)
     dz = row_normalized(pairwise_distance(z))
     da = row_normalized(pairwise_distance(a))
     off_diagonal = ~torch.eye(n, dtype=torch.bool, device=z.device)
@@ -56,8 +62,7 @@ class _FusedNdiv(torch.autograd.Function):
     @staticmethod
     def forward(ctx, z, a, alpha):
         tiny = torch.finfo(a.dtype).tiny
-        dz = _distances(z)
-        dz = dz / dz.sum(-1, keepdim=True).clamp_min(tiny)
+        dz = row_normalized(_distances(z))
         da = _distances(a)
         norm = da.sum(-1, keepdim=True).clamp_min(tiny)
         hinge = dz.mul_(alpha).sub_(da / norm)  # alpha Dz - Da, row-normalised; 0 on the diagonal
@@ -82,9 +87,7 @@ def ndiv_loss_fused(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> tor
     """ndiv_loss, its value and gradient, in about a quarter of the time at N = 512 (tests/test_losses.py
     checks both against ndiv_loss and the gradient against finite differences). Not bit-identical:
     the gradient is summed in another order (relative differences ~1e-6)."""
-    n = z.shape[-2]
-    if n < 2 or a.shape[-2] != n:
-        raise ValueError(f"ndiv_loss needs N >= 2 matching samples, got z {tuple(z.shape)} and a {tuple(a.shape)}")
+    _pair_count(z, a)
     return _FusedNdiv.apply(z.detach(), a, float(alpha))
 
 
