@@ -147,6 +147,7 @@ def test_bad_input_is_one_line_and_exit_1(tiny, tmp_path, capsys):
         "does not parse": ["fit", "--data", tiny, "--config", broken, *out],
         "unknown config field 'lr'": ["fit", "--data", tiny, "--set", "lr=1", *out],
         "hidden must be a int": ["fit", "--data", tiny, "--set", "hidden=big", *out],
+        "unknown condition 'image' (choose one of state, none)": ["fit", "--data", tiny, "--set", "condition=image", *out],
         "--resume needs --out": ["fit", "--data", tiny, "--resume"],
         "holds no run to resume": ["fit", "--data", tiny, "--resume", *out],
         "no such run folder": ["sample", "--run", tmp_path / "nope", "--out", tmp_path / "s.h5"],
@@ -322,3 +323,16 @@ def test_a_run_resumed_inside_fs_encoder_steps_equals_uninterrupted(tiny, tmp_pa
     for net in full:
         for name, value in full[net].items():
             assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"
+
+
+@pytest.mark.parametrize("method", ["ndiv", "vae"])
+def test_a_state_blind_run_samples_the_same_actions_for_every_state(tiny, tmp_path, method):
+    blind = train(tiny, tmp_path / "blind", method=method, ae_steps=5, steps=20, condition="none")
+    train(tiny, tmp_path / "seen", method=method, ae_steps=5, steps=20)
+    s, img, _ = load_run(blind.run_dir).load_states(tiny)
+    for name, same in (("blind", True), ("seen", False)):
+        run = load_run(tmp_path / name)
+        z = np.repeat(run.draw_latents(1, 50, rng=0), len(s), axis=0)  # one set of latents for every state
+        a = run.sample_actions(s, img, 50, z=z)
+        assert np.array_equal(a[0], a[1]) == same  # the blind G ignores the state; the conditional one does not
+        assert not np.array_equal(run.features(s, img)[0], run.features(s, img)[1])  # F still sees it

@@ -50,12 +50,20 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
     assert preset_line(plain) == "--preset none for ball/ndiv: the trainer's defaults"
     msgan = plan_run(sparse, tmp_path / "e", False, {"method": "msgan"})
     assert msgan.cfg.preset == "none" and preset_line(msgan) == "no preset for ball/msgan: the trainer's defaults"
+    blind = plan_run(sparse, tmp_path / "h", False, {"condition": "none"})  # a row of its own: ndiv+blind
+    assert blind.cfg.preset == "none" and preset_line(blind) == "no preset for ball/ndiv+blind: the trainer's defaults"
     other = plan_run(sparse, tmp_path / "f", False, {}, preset="rope/ndiv")
     assert other.cfg.preset == "rope/ndiv" and other.cfg.real_noise == 0.01
     with pytest.raises(NdivError, match="no preset 'ball/nope'"):
         plan_run(sparse, tmp_path / "g", False, {}, preset="nope")
     with pytest.raises(NdivError, match="--preset does not combine with --resume"):
         plan_run(sparse, tmp_path / "a", True, {}, preset="none")
+
+
+@pytest.mark.parametrize("task", ["rope", "roller"])
+def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task):
+    plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
+    assert {k for k in plain if plain[k] != blind[k]} == {"condition"} and blind["condition"] == "none"
 
 
 def test_a_saved_config_without_a_later_field_takes_the_value_it_trained_with():

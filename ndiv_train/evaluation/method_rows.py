@@ -49,7 +49,7 @@ class DrsSampler(RunSampler):
 
     @torch.no_grad()
     def _critic(self, state: StateTruth, actions: np.ndarray) -> np.ndarray:
-        feature = self.run.features(state.state[None], state.image[None])
+        feature = self.run.conditioning(state.state[None], state.image[None])
         a = torch.as_tensor(np.asarray(actions, np.float32)[None], device=self.run.device)
         return self.run.nets["disc"](a, feature).reshape(-1).cpu().numpy().astype(np.float64)
 

@@ -61,6 +61,12 @@ def update_ema(ema: nn.Module, net: nn.Module, decay: float) -> None:
         e.lerp_(p, 1.0 - decay)
 
 
+def condition_on(cfg, feature: torch.Tensor) -> torch.Tensor:
+    """What G, D and the cVAE's posterior are conditioned on: the state feature, or zeros of its shape
+    with condition = none (the state-blind reference model)."""
+    return torch.zeros_like(feature) if cfg.condition == "none" else feature
+
+
 def ae_input(state_encoder: str, images: torch.Tensor, states: torch.Tensor, state_norm) -> torch.Tensor:
     """What the autoencoder sees: the image (conv) or the standardised state vector (mlp)."""
     if state_encoder == "conv":

@@ -26,7 +26,7 @@ from ndiv_data.io.reader import NdivDataset
 from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, restore
 from ndiv_train.train.config import config_from_dict
 from ndiv_train.train.data import Standardizer
-from ndiv_train.models import Sizes, ae_input, build_models, draw_latents_numpy, latent_prior
+from ndiv_train.models import Sizes, ae_input, build_models, condition_on, draw_latents_numpy, latent_prior
 from ndiv_train.models.autoencoder import tensor_to_images
 from ndiv_train.train.runs import read_run_json
 
@@ -64,6 +64,10 @@ class TrainedRun:
         x = ae_input(self.config.state_encoder, torch.as_tensor(images, device=self.device), states, self.state_norm)
         return self.nets[encoder].encode(x)
 
+    def conditioning(self, states, images) -> torch.Tensor:
+        """(M, feature_dim): what G and D read for these states (the feature; zeros for a state-blind run)."""
+        return condition_on(self.config, self.features(states, images))
+
     def draw_latents(self, m: int, n: int, rng=None) -> np.ndarray:
         return draw_latents_numpy(self.method, (m, n, self.config.latent_dim), np.random.default_rng(rng),
                                   self.latent_codes)
@@ -72,7 +76,7 @@ class TrainedRun:
     @torch.no_grad()
     def sample_actions(self, states, images, n: int, z=None, rng=None) -> np.ndarray:
         """(M, n, A) normalised actions, clipped to [-1, 1]; z (M, n, latent_dim) given or drawn with `rng`."""
-        feature = self.features(states, images)
+        feature = self.conditioning(states, images)
         z = self.draw_latents(len(feature), n, rng) if z is None else np.asarray(z, np.float32)
         gen = self.nets["gen_ema"] if "gen_ema" in self.nets else self.nets["gen"]
         out = [gen(feature, torch.as_tensor(z[:, i:i + CHUNK], device=self.device)).clamp(-1, 1).cpu().numpy()

@@ -24,6 +24,7 @@ LR_DECAYS = ("none", "linear")
 DYNAMICS = ("direct", "residual", "residual_action")
 F_ENCODERS = ("shared", "state")
 NDIV_KERNELS = ("fused", "autograd")
+CONDITIONS = ("state", "none")
 MAX_INT = 2**31 - 1  # every int field (steps, sizes, seed) fits the 32-bit counters and seeds it feeds
 
 
@@ -71,6 +72,9 @@ class TrainConfig:
     # 1.7x faster at N = 512 here; autograd: the reference formula through autograd (equal to ~1e-6, not bit-identical)
     ms_lambda: float = 1.0  # msgan: weight of the mode-seeking term (Mao et al. use 1)
     kl_weight: float = 0.05  # cVAE: squared error summed over action dims + kl_weight * KL
+    condition: str = "state"  # state: G, D and the cVAE read the state feature; none: they read zeros, a
+    # state-blind model of the pooled training actions (a reference for what conditioning gains on unseen
+    # states; F still reads the state)
     cond_noise: float = 0.0  # > 0: N(0, std^2) noise on the state feature G, D and the cVAE are conditioned on
     # in training (the features are layer-normalised: unit variance per dim), so nearby states share their
     # actions: a bandwidth of the conditional, for data with few actions per state (docs/training.md)
@@ -97,8 +101,9 @@ class TrainConfig:
 
     @property
     def label(self) -> str:
-        """The run's row in evaluation tables: the method, marked when its latent has a discrete part."""
-        return f"{self.method}+codes" if self.latent_codes else self.method
+        """The run's row in evaluation tables: the method, marked when its latent has a discrete part
+        (+codes) and when G is conditioned on nothing (+blind)."""
+        return self.method + ("+codes" if self.latent_codes else "") + ("+blind" if self.condition == "none" else "")
 
     def ema_decay(self, step: int) -> float:
         """The moving average's decay after 0-based global `step`: min(ema, (1 + k) / (10 + k)) with k
@@ -125,6 +130,8 @@ class TrainConfig:
             raise NdivError(f"unknown dynamics {self.dynamics!r} (choose one of {', '.join(DYNAMICS)})")
         if self.ndiv_kernel not in NDIV_KERNELS:
             raise NdivError(f"unknown ndiv_kernel {self.ndiv_kernel!r} (choose one of {', '.join(NDIV_KERNELS)})")
+        if self.condition not in CONDITIONS:
+            raise NdivError(f"unknown condition {self.condition!r} (choose one of {', '.join(CONDITIONS)})")
         if self.lr_decay not in LR_DECAYS:
             raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
         if self.latent_codes and self.method == "vae":

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 
 from ndiv_train.train import losses
-from ndiv_train.models import ae_input, draw_latents
+from ndiv_train.models import ae_input, condition_on, draw_latents
 from ndiv_train.models.dynamics import readout_target
 
 
@@ -23,9 +23,10 @@ def real_actions(cfg, data, rows: torch.Tensor, gen) -> torch.Tensor:
 
 
 def conditioning(cfg, feats, state_rows: torch.Tensor, gen) -> torch.Tensor:
-    """The features of the drawn states, plus N(0, cond_noise^2) noise drawn from the run's generator
-    when cond_noise > 0 (the draw happens only then, so runs without it keep their random stream)."""
-    feature = feats["state"][state_rows.to(feats["state"].device)]  # (B, F)
+    """The features of the drawn states (zeros with condition = none), plus N(0, cond_noise^2) noise drawn
+    from the run's generator when cond_noise > 0 (the draw happens only then, so runs without it keep
+    their random stream)."""
+    feature = condition_on(cfg, feats["state"][state_rows.to(feats["state"].device)])  # (B, F)
     if cfg.cond_noise == 0:
         return feature
     return feature + cfg.cond_noise * torch.randn(feature.shape, generator=gen).to(feature.device)
