@@ -327,11 +327,11 @@ def test_a_run_resumed_inside_fs_encoder_steps_equals_uninterrupted(tiny, tmp_pa
 
 @pytest.mark.parametrize("method", ["ndiv", "vae"])
 def test_a_state_blind_run_samples_the_same_actions_for_every_state(tiny, tmp_path, method):
-    blind = train(tiny, tmp_path / "blind", method=method, ae_steps=5, steps=20, condition="none")
+    train(tiny, tmp_path / "blind", method=method, ae_steps=5, steps=20, condition="none")
     train(tiny, tmp_path / "seen", method=method, ae_steps=5, steps=20)
-    s, img, _ = load_run(blind.run_dir).load_states(tiny)
     for name, same in (("blind", True), ("seen", False)):
         run = load_run(tmp_path / name)
+        s, img, _ = run.load_states(tiny)
         z = np.repeat(run.draw_latents(1, 50, rng=0), len(s), axis=0)  # one set of latents for every state
         a = run.sample_actions(s, img, 50, z=z)
         assert np.array_equal(a[0], a[1]) == same  # the blind G ignores the state; the conditional one does not
