@@ -28,7 +28,7 @@ from ndiv_train.train.config import TrainConfig, apply_overrides, load_config_fi
 from ndiv_train.train.data import TrainingData, open_training_file  # noqa: E402
 from ndiv_train.train.fit import make_optimizers  # noqa: E402
 from ndiv_train.train.presets import preset_path  # noqa: E402
-from ndiv_train.train.steps import cache_features, dynamics_step, gan_step  # noqa: E402
+from ndiv_train.train.steps import cache_features, draw_batches, dynamics_step, gan_step  # noqa: E402
 
 
 def profile(data_path: Path, preset: str, kernel: str, steps: int, repeats: int) -> dict:
@@ -44,7 +44,9 @@ def profile(data_path: Path, preset: str, kernel: str, steps: int, repeats: int)
     rows = {}
 
     def gan():
-        rows["last"] = gan_step(cfg, data, feats, nets, opts, gen)["rows"]
+        batches = draw_batches(cfg, data, feats, gen)
+        rows["last"] = batches[-1].rows
+        gan_step(cfg, nets, opts, batches)
 
     def dyn():
         dynamics_step(cfg, data, feats, nets, opts, rows["last"])

@@ -34,6 +34,8 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     cpu_threads: int = 1  # torch intra-op threads on the CPU: these nets are small, threads cost more than they give
+    f_thread: bool = True  # a CPU run in one process updates F on a second thread beside G and D: a second core,
+    # the same numbers (train/fit.py, side_thread)
     # stage 1: state autoencoder; stage 2: generative model and forward dynamics, jointly
     ae_steps: int = 300
     steps: int = 16000

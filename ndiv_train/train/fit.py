@@ -6,6 +6,8 @@ F jointly, F on the same real rows the step drew. docs/training.md gives the rea
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +20,8 @@ from ndiv_train.train.data import TrainingData
 from ndiv_train.models import Sizes, build_models, update_ema
 from ndiv_train.train.runlog import RunLog, format_losses, progress_bar
 from ndiv_train.train.runs import RunPlan, run_folder, write_run_files
-from ndiv_train.train.steps import ae_step, cache_features, dynamics_step, f_encoder_step, gan_step, unwrap, vae_step
+from ndiv_train.train.steps import (ae_step, cache_features, draw_batches, dynamics_step, f_encoder_step, gan_step, unwrap,
+                                    vae_step)
 
 
 @dataclass(frozen=True)
@@ -31,17 +34,23 @@ class FitResult:
     models: torch.nn.ModuleDict | None = None  # the trained networks (None after a spawned DDP run)
 
 
+def adam(params, lr: float, betas=(0.9, 0.999)) -> torch.optim.Adam:
+    """Adam with its multi-tensor update (foreach): the same numbers as the per-tensor loop, bit for bit
+    (checked on a ball fit's every weight and moment), in fewer kernel launches."""
+    return torch.optim.Adam(params, lr=lr, betas=betas, foreach=True)
+
+
 def make_optimizers(cfg, nets) -> dict:
     gan_betas = (cfg.beta1, cfg.beta2)
     gen_params = list(nets["gen"].parameters()) + (list(nets["post"].parameters()) if "post" in nets else [])
     stage1 = [p for name in ("ae", "ae_head", "f_enc") if name in nets for p in nets[name].parameters()]
     opts = {
-        "ae": torch.optim.Adam(stage1, lr=cfg.lr_ae),
-        "gen": torch.optim.Adam(gen_params, lr=cfg.lr_g, betas=gan_betas),
-        "dyn": torch.optim.Adam(nets["dyn"].parameters(), lr=cfg.lr_f),
+        "ae": adam(stage1, cfg.lr_ae),
+        "gen": adam(gen_params, cfg.lr_g, gan_betas),
+        "dyn": adam(nets["dyn"].parameters(), cfg.lr_f),
     }
     if "disc" in nets:
-        opts["disc"] = torch.optim.Adam(nets["disc"].parameters(), lr=cfg.lr_d, betas=gan_betas)
+        opts["disc"] = adam(nets["disc"].parameters(), cfg.lr_d, gan_betas)
     return opts
 
 
@@ -52,6 +61,29 @@ def set_lr(cfg, opts, factor: float) -> None:
         if name in opts:
             for group in opts[name].param_groups:
                 group["lr"] = lr * factor
+
+
+class _Inline:
+    """submit(fn, ...) that runs fn at once: the step's F update on the loop's own thread."""
+
+    def submit(self, fn, *args):
+        done = Future()
+        done.set_result(fn(*args))
+        return done
+
+
+@contextmanager
+def side_thread(cfg, ctx):
+    """Where F's update runs: a second thread beside the GAN or cVAE update (f_thread, a CPU run in one
+    process: a second core, and the same numbers, since F shares no tensor it writes with them), or
+    inline (GPU runs, whose kernels queue on one stream anyway, and DDP runs, whose gradient all-reduces
+    must come in the same order on every rank)."""
+    if not (cfg.f_thread and ctx.device == "cpu" and ctx.world == 1):
+        yield _Inline()
+        return
+    # torch's intra-op thread count is per thread (OpenMP): the new thread takes the run's, not the default
+    with ThreadPoolExecutor(1, "ndiv-f", initializer=torch.set_num_threads, initargs=(cfg.cpu_threads,)) as pool:
+        yield pool
 
 
 def payload(cfg, data, nets, opts, rng_states, elapsed: float) -> dict:
@@ -87,7 +119,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
     trained = {name: ddp.wrap(net, ctx) for name, net in nets.items()}
     log = RunLog(plan.run_dir, start if plan.resume else None) if ctx.is_main else None
     feats, losses, t0 = None, {}, time.perf_counter() - elapsed
-    with progress_bar(progress and ctx.is_main) as bar:
+    with progress_bar(progress and ctx.is_main) as bar, side_thread(cfg, ctx) as side:
         task = bar.add_task("train", total=cfg.total_steps, completed=start, losses="")
         for step in range(start, cfg.total_steps):
             if step < cfg.ae_steps:
@@ -99,9 +131,10 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
                     feats = cache_features(cfg, data, unwrap(nets["ae"]), unwrap(nets["f_enc"]) if "f_enc" in nets else None)
                 stage = cfg.method
                 set_lr(cfg, opts, cfg.lr_factor(step))
-                step_fn = vae_step if cfg.method == "vae" else gan_step
-                out = step_fn(cfg, data, feats, trained, opts, gen)
-                out |= dynamics_step(cfg, data, feats, trained, opts, out.pop("rows"))
+                batches = draw_batches(cfg, data, feats, gen)
+                f_update = side.submit(dynamics_step, cfg, data, feats, trained, opts, batches[-1].rows)
+                out = (vae_step if cfg.method == "vae" else gan_step)(cfg, trained, opts, batches)
+                out |= f_update.result()
                 if "gen_ema" in nets:
                     update_ema(nets["gen_ema"], nets["gen"], cfg.ema_decay(step))
             losses = {k: float(v) for k, v in out.items()}

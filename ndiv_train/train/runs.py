@@ -27,7 +27,7 @@ from ndiv_train.train.presets import NONE, PRESETS_DIR, choose_preset, preset_pa
 
 DEFAULT_RUNS_ROOT = Path("runs")
 # what may change when a run is resumed: its length and where/how often it reports, nothing it learns from
-RESUMABLE = {"steps", "device", "cpu_threads", "checkpoint_every", "log_every", "keep_checkpoints"}
+RESUMABLE = {"steps", "device", "cpu_threads", "f_thread", "checkpoint_every", "log_every", "keep_checkpoints"}
 
 
 @dataclass(frozen=True)

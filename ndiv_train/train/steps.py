@@ -1,6 +1,8 @@
 """One optimisation step of each kind; fit.py calls them in order. Each returns its losses (tensors)."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from ndiv_train.train import losses
@@ -87,56 +89,76 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
     return out
 
 
-def gan_step(cfg, data, feats, nets, opts, gen) -> dict:
-    """d_steps D updates (each on fresh states, rows and latents) then one G update on the last
-    D update's states and latents; ndiv adds lambda * ndiv_loss, msgan ms_lambda * mode_seeking_loss
-    (both within each state's group of N)."""
-    for _ in range(cfg.d_steps):
-        k, state_rows = data.draw_states(cfg.states_per_step, gen)
-        rows = data.draw_rows(k, cfg.samples_per_state, gen)
-        feature = conditioning(cfg, feats, state_rows, gen)  # (B, F)
-        real = real_actions(cfg, data, rows, gen)  # (B, N, A)
-        z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device,
-                         cfg.latent_codes)
-        fake = nets["gen"](feature, z)
-        scores = nets["disc"](torch.cat([real, fake.detach()], dim=1), feature)
-        d_loss = losses.d_hinge_loss(scores[:, : real.shape[1]], scores[:, real.shape[1]:])
-        opts["disc"].zero_grad(set_to_none=True)
-        d_loss.backward()
-        opts["disc"].step()
+@dataclass(frozen=True)
+class Batch:
+    """One update's draw: states, their rows, the conditioning, the real actions and the latents."""
 
-    g_adv = losses.g_hinge_loss(unwrap(nets["disc"])(fake, feature))
-    out = {"d": d_loss.detach(), "g": g_adv.detach()}
-    g_loss = g_adv
-    if cfg.method == "ndiv":
-        ndiv = losses.ndiv_loss_fused if cfg.ndiv_kernel == "fused" else losses.ndiv_loss
-        nd = ndiv(z, fake, cfg.ndiv_alpha)
-        g_loss = g_adv + cfg.ndiv_lambda * nd
-        out["ndiv"] = nd.detach()
-    elif cfg.method == "msgan":
-        ms = losses.mode_seeking_loss(z, fake)
-        g_loss = g_adv + cfg.ms_lambda * ms
-        out["ms"] = ms.detach()
-    opts["gen"].zero_grad(set_to_none=True)
-    g_loss.backward()
-    opts["gen"].step()
-    return out | {"rows": rows}
+    rows: torch.Tensor  # (B, N) training rows
+    feature: torch.Tensor  # (B, F) what G, D and the posterior are conditioned on
+    real: torch.Tensor  # (B, N, A)
+    z: torch.Tensor  # (B, N, latent width): U(0,1) for the GANs, the reparameterisation's N(0, I) for the cVAE
 
 
-def vae_step(cfg, data, feats, nets, opts, gen) -> dict:
-    """Encode real actions to q(z|a,s), decode a reparameterised z with the generator, rec + KL."""
+def draw_batch(cfg, data, feats, gen) -> Batch:
+    """States, N rows of each, their conditioning, the real actions and N latents, drawn from the run's
+    generator in this order."""
     k, state_rows = data.draw_states(cfg.states_per_step, gen)
     rows = data.draw_rows(k, cfg.samples_per_state, gen)
     feature = conditioning(cfg, feats, state_rows, gen)
     real = real_actions(cfg, data, rows, gen)
-    mu, logvar = nets["post"](real, feature)
-    eps = torch.randn(mu.shape, generator=gen).to(mu.device)
-    recon = nets["gen"](feature, mu + eps * (0.5 * logvar).exp())
-    total, rec, kl = losses.vae_loss(recon, real, mu, logvar, cfg.kl_weight)
+    z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device,
+                     cfg.latent_codes)
+    return Batch(rows, feature, real, z)
+
+
+def draw_batches(cfg, data, feats, gen) -> list[Batch]:
+    """A step's batches, drawn before any update (so F can start on the last one's rows): d_steps for
+    the GANs (one per D update; G's update reuses the last), one for the cVAE."""
+    return [draw_batch(cfg, data, feats, gen) for _ in range(1 if cfg.method == "vae" else cfg.d_steps)]
+
+
+def gan_step(cfg, nets, opts, batches: list[Batch]) -> dict:
+    """One D update per batch, then one G update on the last batch's states and latents; ndiv adds
+    lambda * ndiv_loss, msgan ms_lambda * mode_seeking_loss (both within each state's group of N)."""
+    for b in batches:
+        fake = nets["gen"](b.feature, b.z)
+        scores = nets["disc"](torch.cat([b.real, fake.detach()], dim=1), b.feature)
+        d_loss = losses.d_hinge_loss(scores[:, : b.real.shape[1]], scores[:, b.real.shape[1]:])
+        opts["disc"].zero_grad(set_to_none=True)
+        d_loss.backward()
+        opts["disc"].step()
+
+    disc = unwrap(nets["disc"]).requires_grad_(False)  # G's update needs D's input gradient, not its weights'
+    g_adv = losses.g_hinge_loss(disc(fake, b.feature))
+    out = {"d": d_loss.detach(), "g": g_adv.detach()}
+    g_loss = g_adv
+    if cfg.method == "ndiv":
+        ndiv = losses.ndiv_loss_fused if cfg.ndiv_kernel == "fused" else losses.ndiv_loss
+        nd = ndiv(b.z, fake, cfg.ndiv_alpha)
+        g_loss = g_adv + cfg.ndiv_lambda * nd
+        out["ndiv"] = nd.detach()
+    elif cfg.method == "msgan":
+        ms = losses.mode_seeking_loss(b.z, fake)
+        g_loss = g_adv + cfg.ms_lambda * ms
+        out["ms"] = ms.detach()
+    opts["gen"].zero_grad(set_to_none=True)
+    g_loss.backward()
+    disc.requires_grad_(True)
+    opts["gen"].step()
+    return out
+
+
+def vae_step(cfg, nets, opts, batches: list[Batch]) -> dict:
+    """Encode real actions to q(z|a,s), decode mu + sigma * eps (eps the batch's latents) with the
+    generator, rec + KL."""
+    (b,) = batches
+    mu, logvar = nets["post"](b.real, b.feature)
+    recon = nets["gen"](b.feature, mu + b.z * (0.5 * logvar).exp())
+    total, rec, kl = losses.vae_loss(recon, b.real, mu, logvar, cfg.kl_weight)
     opts["gen"].zero_grad(set_to_none=True)
     total.backward()
     opts["gen"].step()
-    return {"rec": rec.detach(), "kl": kl.detach(), "rows": rows}
+    return {"rec": rec.detach(), "kl": kl.detach()}
 
 
 def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
