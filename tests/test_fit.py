@@ -404,3 +404,25 @@ def test_g_update_reads_d_frozen_and_leaves_it_trainable(tiny, tmp_path):
     assert all(p.requires_grad for p in nets["disc"].parameters())
     for p, q in zip(nets["disc"].parameters(), copy["disc"].parameters()):
         assert torch.equal(p.grad, q.grad)  # G's backward added nothing to D's gradients
+
+
+def test_pooled_real_rows_draw_every_states_actions_into_one_group(tiny):
+    """real_rows = pooled: each group of N real rows comes from all training rows, uniformly; with the
+    state's own rows (the default) a group holds one state's rows only. Pooled needs a state-blind model."""
+    from ndiv_train.train.data import TrainingData
+
+    data = TrainingData(tiny)
+    feats = {"state": torch.zeros(len(data.states_state), 8)}
+    for real_rows, states_in_group in (("state", 1), ("pooled", len(data.train_states))):
+        cfg = TrainConfig(**(TINY | {"samples_per_state": 400, "states_per_step": 1, "condition": "none",
+                                     "real_rows": real_rows})).check()
+        batch = steps.draw_batch(cfg, data, feats, torch.Generator().manual_seed(0))
+        owners = data.state_index[batch.rows[0]]
+        assert len(torch.unique(owners)) == states_in_group
+        if real_rows == "pooled":  # uniform over rows: each state's share is its share of the rows
+            share = torch.bincount(batch.rows[0], minlength=data.num_rows).float()
+            assert share.min() > 0 and abs(float((owners == owners[0]).float().mean()) - 0.5) < 0.1
+    with pytest.raises(NdivError, match="condition = none"):
+        TrainConfig(real_rows="pooled").check()
+    with pytest.raises(NdivError, match="real_rows"):
+        TrainConfig(real_rows="all").check()

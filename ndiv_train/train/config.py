@@ -25,6 +25,7 @@ DYNAMICS = ("direct", "residual", "residual_action")
 F_ENCODERS = ("shared", "state")
 NDIV_KERNELS = ("fused", "autograd")
 CONDITIONS = ("state", "none")
+REAL_ROWS = ("state", "pooled")
 MAX_INT = 2**31 - 1  # every int field (steps, sizes, seed) fits the 32-bit counters and seeds it feeds
 
 
@@ -77,6 +78,9 @@ class TrainConfig:
     condition: str = "state"  # state: G, D and the cVAE read the state feature; none: they read zeros, a
     # state-blind model of the pooled training actions (a reference for what conditioning gains on unseen
     # states; F still reads the state)
+    real_rows: str = "state"  # state: each drawn state's N real actions come from its own rows; pooled (with
+    # condition = none): from every training row, so a state-blind model with states_per_step = 1 and a large N
+    # fits the pooled actions as ball's ndiv fits its one state's
     cond_noise: float = 0.0  # > 0: N(0, std^2) noise on the state feature G, D and the cVAE are conditioned on
     # in training (the features are layer-normalised: unit variance per dim), so nearby states share their
     # actions: a bandwidth of the conditional, for data with few actions per state (docs/training.md)
@@ -134,6 +138,10 @@ class TrainConfig:
             raise NdivError(f"unknown ndiv_kernel {self.ndiv_kernel!r} (choose one of {', '.join(NDIV_KERNELS)})")
         if self.condition not in CONDITIONS:
             raise NdivError(f"unknown condition {self.condition!r} (choose one of {', '.join(CONDITIONS)})")
+        if self.real_rows not in REAL_ROWS:
+            raise NdivError(f"unknown real_rows {self.real_rows!r} (choose one of {', '.join(REAL_ROWS)})")
+        if self.real_rows == "pooled" and self.condition != "none":
+            raise NdivError("real_rows = pooled pairs each state with other states' actions: it needs condition = none")
         if self.lr_decay not in LR_DECAYS:
             raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
         if self.latent_codes and self.method == "vae":

@@ -117,3 +117,7 @@ class TrainingData:
         u = torch.rand(len(k), per_state, generator=gen)
         pick = (u * self.row_counts[k, None]).long()
         return torch.gather(self.row_table[k], 1, pick).to(self.action.device)
+
+    def draw_pooled_rows(self, groups: int, per_group: int, gen: torch.Generator) -> torch.Tensor:
+        """(groups, per_group) training rows of any state, drawn uniformly with replacement."""
+        return torch.randint(0, self.num_rows, (groups, per_group), generator=gen).to(self.action.device)

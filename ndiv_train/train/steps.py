@@ -103,7 +103,10 @@ def draw_batch(cfg, data, feats, gen) -> Batch:
     """States, N rows of each, their conditioning, the real actions and N latents, drawn from the run's
     generator in this order."""
     k, state_rows = data.draw_states(cfg.states_per_step, gen)
-    rows = data.draw_rows(k, cfg.samples_per_state, gen)
+    if cfg.real_rows == "pooled":  # a state-blind model's data: the training actions of every state
+        rows = data.draw_pooled_rows(len(k), cfg.samples_per_state, gen)
+    else:
+        rows = data.draw_rows(k, cfg.samples_per_state, gen)
     feature = conditioning(cfg, feats, state_rows, gen)
     real = real_actions(cfg, data, rows, gen)
     z = draw_latents(cfg.method, (len(k), cfg.samples_per_state, cfg.latent_dim), gen, feature.device,
