@@ -49,7 +49,10 @@ def fit(data: Path, run: Path, method: str, seed: int, every: int, steps: int | 
     """One fit with the method's preset, checkpoints every `every` steps kept; its wall time in seconds."""
     argv = [sys.executable, "-m", "ndiv_cli.train", "fit", "--data", str(data / "sparse.h5"), "--method", method,
             "--seed", str(seed), "--out", str(run), "--quiet", "--set", f"checkpoint_every={every}",
-            "--set", "keep_checkpoints=1000", "--set", f"cpu_threads={threads}"]
+            "--set", "keep_checkpoints=1000", "--set", f"cpu_threads={threads}",
+            # two intra-op threads already use both cores: F's own thread beside them cost 25.6 s against
+            # 23.9 s for 1,550 steps (docs/results.md, "Time to quality")
+            "--set", f"f_thread={'false' if threads > 1 else 'true'}"]
     argv += (["--steps", str(steps)] if steps else []) + [arg for s in sets for arg in ("--set", s)]
     start = time.perf_counter()
     done = subprocess.run(argv, capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS=str(threads)))
