@@ -23,6 +23,16 @@ def roller(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory):
+    """A tiny trainer file (tests/train_data.py: two states, two action clusters each) and its dense twin."""
+    from tests.train_data import write_tiny
+
+    folder = tmp_path_factory.mktemp("tiny")
+    write_tiny(folder / "dense.h5", kind="dense")
+    return write_tiny(folder / "sparse.h5")
+
+
 # DataLoader workers fork. JAX and TensorFlow start threads when first imported, and a fork after
 # that can deadlock (JAX warns so), so the forking tests run before any test imports either.
 FORKING_FIRST = ("test_loaders_torch.py",)
