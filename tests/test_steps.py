@@ -47,7 +47,7 @@ def test_foreach_adam_is_the_per_tensor_loop_bit_for_bit():
     assert not torch.equal(nets[0][0].weight, nn.Sequential(nn.Linear(6, 16))[0].weight)
 
 
-def test_g_update_reads_d_frozen_and_leaves_it_trainable(tiny, tmp_path):
+def test_g_update_reads_d_frozen_and_leaves_it_trainable():
     """G's gradient through a frozen D equals the one through a trainable D, bit for bit; after the step
     D's weights take gradients again and hold only D's own update's."""
     from ndiv_train.models.discriminator import Discriminator
