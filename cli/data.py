@@ -31,6 +31,8 @@ def generate_command(
                                             "states (the seen-states evaluation; multi-state tasks)."),
     cells: Optional[str] = typer.Option(None, help="Rope and roller: the hidden cells are `shared` by every state "
                                                    "(default) or drawn `per_state` (specs/tasks.md)."),
+    image_states: int = typer.Option(0, help="K > 0: K more states in sparse.h5 with images and no rows, for "
+                                             "the encoders (a render each; multi-state tasks)."),
 ) -> None:
     """Write OUT/sparse.h5 and OUT/dense.h5 (with JSON sidecars) for TASK."""
     from ndiv_data.generate import GenerateRequest, generate, seen_states_note
@@ -42,7 +44,7 @@ def generate_command(
     req = GenerateRequest(task=task, out=out or Path("data") / task, n=n, dense_n=dense_n, dense=dense,
                           states=states, test_states=test_states, seed=seed, image_size=image_size,
                           device=device, workers=workers, shard=parse_shard(shard), seen_states=seen_states,
-                          task_overrides=overrides)
+                          image_states=image_states, task_overrides=overrides)
     warp_device(device)
     req.check()
     note = seen_states_note(req)

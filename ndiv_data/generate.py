@@ -5,7 +5,8 @@ scratch file as they come (io/stream.py, so memory does not grow with the file) 
 writes sparse.h5 and dense.h5; with a shard (K, N) it writes only shard K's rows, as a shard file
 (ndiv_data/io/shards.py) for ndiv_data/merge.py to join. With `seen_states` K > 0 (multi-state tasks)
 a third file, dense_seen.h5, holds dense rows of the first K training states (the sparse file's ids
-0..K-1), sampled exactly as dense.h5's rows are.
+0..K-1), sampled exactly as dense.h5's rows are. With `image_states` K > 0 the sparse file's states table
+also holds K image-only states (ids IMAGE_STATE_ID0 + k, no rows): a render each, for the encoders.
 """
 from __future__ import annotations
 
@@ -37,6 +38,7 @@ MIN_IMAGE_SIZE = 16
 MAX_SEED = 2**63 - 1
 MAX_ROWS = 10**8
 MAX_STATES = 10**6
+IMAGE_STATE_ID0 = 2**32  # image-only states take ids 2^32 + k: apart from every training and held-out id
 MAX_WORKERS = 1024
 # the options that fix a file's content; workers, the shard and the output folder do not
 CONTENT_FIELDS = ("task", "n", "dense_n", "dense", "states", "test_states", "seed", "image_size", "device",
@@ -59,6 +61,7 @@ class GenerateRequest:
     task_overrides: dict = field(default_factory=dict)
     shard: tuple[int, int] | None = None  # (K, N): write only shard K of N (0 <= K < N), for `merge`
     seen_states: int = 0  # K > 0: also dense_seen.h5, the dense file of training states 0..K-1
+    image_states: int = 0  # K > 0: K more states in sparse.h5's states table, with images and no rows
 
     def check(self) -> None:
         self.check_bounds()
@@ -78,12 +81,14 @@ class GenerateRequest:
         if self.shard is not None and not (self.shard[1] >= 1 and 0 <= self.shard[0] < self.shard[1]):
             raise NdivError(f"--shard K/N needs 0 <= K < N, got {self.shard[0]}/{self.shard[1]}")
         self.check_seen_states()
+        self.check_image_states()
         check_writable_folder(Path(self.out))
 
     def check_bounds(self) -> None:
         for name, value, bound in (("--n", self.n, MAX_ROWS), ("--dense-n", self.dense_n, MAX_ROWS),
                                    ("--states", self.states, MAX_STATES), ("--test-states", self.test_states, MAX_STATES),
                                    ("--seen-states", self.seen_states, MAX_STATES), ("--seed", self.seed, MAX_SEED),
+                                   ("--image-states", self.image_states, MAX_STATES),
                                    ("--workers", self.workers, MAX_WORKERS)):
             if value is not None and value > bound:
                 raise NdivError(f"{name} is too large ({value}; at most {bound})")
@@ -101,9 +106,17 @@ class GenerateRequest:
         if self.shard is not None:
             raise NdivError("--seen-states does not combine with --shard: write dense_seen.h5 in an unsharded run")
 
+    def check_image_states(self) -> None:
+        if self.image_states < 0:
+            raise NdivError(f"--image-states must be 0 (off) or positive, got {self.image_states}")
+        if self.image_states > 0 and get_task(self.task, **self.task_overrides).fixed_state:
+            raise NdivError(f"--image-states needs a multi-state task: {self.task} has one fixed state")
+
     def content_key(self) -> dict:
-        """The options that fix the content (CONTENT_FIELDS), as a shard file records its request."""
-        return {name: getattr(self, name) for name in CONTENT_FIELDS}
+        """The options that fix the content (CONTENT_FIELDS, and image_states when set: a request without
+        it keeps the id it had before the option existed), as a shard file records its request."""
+        key = {name: getattr(self, name) for name in CONTENT_FIELDS}
+        return key | ({"image_states": self.image_states} if self.image_states else {})
 
     @property
     def kinds(self) -> list[str]:
@@ -132,14 +145,16 @@ def seen_states_note(req: GenerateRequest) -> str | None:
     return None
 
 
-def state_ids(task, kind: str, n_train: int, n_test: int, n_seen: int = 0) -> list[int]:
-    """Sparse files hold states 0..M-1, dense files the held-out M..M+T-1 (a fixed-state task: 0 in both);
-    dense_seen files the first K training states 0..K-1."""
+def state_ids(task, kind: str, n_train: int, n_test: int, n_seen: int = 0, n_image: int = 0) -> list[int]:
+    """Sparse files hold states 0..M-1 (then the image-only 2^32..2^32+K-1), dense files the held-out
+    M..M+T-1 (a fixed-state task: 0 in both); dense_seen files the first K training states 0..K-1."""
     if task.fixed_state:
         return [0]
     if kind == schema.SEEN_FILE:
         return list(range(n_seen))
-    return list(range(n_train)) if kind == "sparse" else list(range(n_train, n_train + n_test))
+    if kind == "sparse":
+        return list(range(n_train)) + [IMAGE_STATE_ID0 + k for k in range(n_image)]
+    return list(range(n_train, n_train + n_test))
 
 
 def file_kind(kind: str) -> str:
@@ -193,12 +208,13 @@ def plan_kind(req: GenerateRequest, kind: str) -> KindPlan:
     task = get_task(req.task, **req.task_overrides)
     n_train = 1 if task.fixed_state else (req.states or task.default_states)
     n_test = 1 if task.fixed_state else (req.test_states or task.default_test_states)
-    ids = state_ids(task, kind, n_train, n_test, req.seen_states)
+    ids = state_ids(task, kind, n_train, n_test, req.seen_states, req.image_states)
+    acting = ids[:n_train] if kind == "sparse" else ids  # the states that get rows
     total = req.n if kind == "sparse" else req.dense_n * len(ids)
-    per_state = split_counts(req.n, len(ids)) if kind == "sparse" else [req.dense_n] * len(ids)
+    per_state = split_counts(req.n, len(acting)) if kind == "sparse" else [req.dense_n] * len(ids)
     if min(per_state) <= 0:
-        raise NdivError(f"--n {req.n} is fewer than the {len(ids)} training states; give each state at least one sample")
-    return KindPlan(task, kind, ids, total, plan_units(per_state, ids))
+        raise NdivError(f"--n {req.n} is fewer than the {len(acting)} training states; give each state at least one sample")
+    return KindPlan(task, kind, ids, total, plan_units(per_state, acting))
 
 
 def job_for(req: GenerateRequest, kind: str) -> Job:
@@ -272,6 +288,8 @@ def assemble_kind(req: GenerateRequest, plan: KindPlan, rows: dict, generator: d
         }
     attrs = root_attrs(task, kind, req.seed, len(ids), plan.total, req.image_size)
     attrs["request"] = request_id(req.content_key())
+    if kind == "sparse" and req.image_states:
+        attrs["image_states"] = int(req.image_states)
     if generator is not None:
         attrs["generator"] = generator
     return attrs, arrays, group_attrs

@@ -34,6 +34,7 @@ class DatasetInfo:
     generator: dict
     has_constraint: bool
     request: str | None = None  # the generate request's id (schema 1.1.0; None in older files)
+    image_states: int = 0  # sparse, since 1.2.0: the states table's last K states are image-only (no rows)
 
     @property
     def action_dim(self) -> int:
@@ -135,6 +136,7 @@ def read_info(f: h5py.File, path) -> DatasetInfo:
         generator=decoded["generator"],
         has_constraint=schema.CONSTRAINT_GROUP in f,
         request=None if a.get("request") is None else str(a["request"]),
+        image_states=int(a.get("image_states", 0)),
     )
 
 

@@ -6,7 +6,7 @@ two in agreement.
 from __future__ import annotations
 
 SCHEMA_NAME = "ndiv.dataset"
-SCHEMA_VERSION = "1.1.0"
+SCHEMA_VERSION = "1.2.0"
 KINDS = ("sparse", "dense")
 
 # Root attributes every file carries. JSON-encoded ones hold lists/objects as UTF-8 JSON text,
@@ -21,7 +21,9 @@ JSON_ATTRS = ("action_names", "action_units", "state_layout", "sim_params", "gen
 # `state_set` (dense files): which states the file holds, one of STATE_SETS.
 # `request` (1.1.0): the id of the generate request the file belongs to (io/pairing.py); the files of
 # one folder that share it were generated together.
-OPTIONAL_ATTRS = ("state_set", "request")
+# `image_states` (1.2.0, sparse files): K, the states table's last K states are image-only (ids 2^32 + k,
+# no row points at them): renders for the encoders.
+OPTIONAL_ATTRS = ("state_set", "request", "image_states")
 STATE_SETS = ("held_out", "seen", "fixed")  # ids M..M+T-1 / sparse ids 0..K-1 / a fixed-state task's one state
 SEEN_FILE = "dense_seen"  # OUT/dense_seen.h5: the dense file of the first K training states
 

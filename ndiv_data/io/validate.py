@@ -57,6 +57,8 @@ def _check_structure(f: h5py.File, path: Path, info: DatasetInfo) -> dict:
         raise DatasetError(f"{path}: a sparse file must not carry the hidden constraint")
     if info.kind == "dense" and "splits" in f:
         raise DatasetError(f"{path}: a dense file carries no training splits")
+    if info.image_states and (info.kind != "sparse" or not 0 < info.image_states < m):
+        raise DatasetError(f"{path}: image_states {info.image_states} needs a sparse file with more states ({m})")
     chosen = schema.state_set(f.attrs)
     if chosen is not None and (info.kind != "dense" or chosen not in schema.STATE_SETS):
         raise DatasetError(f"{path}: state_set {chosen!r} is not allowed on a {info.kind} file "
@@ -75,9 +77,11 @@ def _check_values(f: h5py.File, path: Path, info: DatasetInfo, dsets: dict) -> N
         if failed:
             problems.setdefault(kind, f"{path}: {message}")
 
+    acting = info.num_states - info.image_states  # the image-only states have no rows
+
     def index(s):
-        note("index", s.size and (s.min() < 0 or s.max() >= info.num_states),
-             f"state_index points outside the {info.num_states} states")
+        note("index", s.size and (s.min() < 0 or s.max() >= acting),
+             f"state_index points outside the {acting} states that have rows")
 
     def finite(s):
         note("finite", not np.all(np.isfinite(s)), "action or next_state holds NaN or inf")

@@ -73,6 +73,7 @@ def write_sidecar(path: Path, attrs: dict, arrays: dict) -> Path:
         "num_states": int(attrs["num_states"]),
         "num_samples": int(attrs["num_samples"]),
         **({"request": str(attrs["request"])} if "request" in attrs else {}),
+        **({"image_states": int(attrs["image_states"])} if "image_states" in attrs else {}),
         "features": features(arrays, attrs),
     }
     return write_text_atomic(side, json.dumps(body, indent=2, sort_keys=True) + "\n")
