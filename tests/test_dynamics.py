@@ -93,3 +93,20 @@ def test_the_action_only_motion_ignores_the_feature():
     nxt, _ = dyn(feature, action)
     assert torch.equal(nxt[0], nxt[1])  # the same motion, added to the same read-out state
     assert not torch.equal(nxt[0], (torch.tensor([0.1, 0.2, 0.3]) - dyn.mean) / dyn.std)  # and it does move
+
+
+def test_a_wider_f_feature_leaves_the_other_nets_as_they_were():
+    from ndiv_train.models import Sizes, build_models
+    from ndiv_train.train.config import TrainConfig
+
+    sizes = Sizes(3, 6, 16)
+    plain = build_models(TrainConfig(f_encoder="state", dynamics="residual"), sizes)
+    wide = build_models(TrainConfig(f_encoder="state", dynamics="residual", f_feature_dim=48), sizes)
+    for name in ("ae", "gen", "disc", "gen_ema"):
+        for (key, a), b in zip(plain[name].state_dict().items(), wide[name].state_dict().values()):
+            assert torch.equal(a, b), (name, key)
+    assert wide["f_enc"].encode(torch.zeros(2, 3, 16, 16)).shape == (2, 48)
+    assert wide["dyn"].net[0].in_features == 48 + 3 and wide["dyn"].readout[0].in_features == 48
+    assert plain["dyn"].net[0].in_features == 16 + 3
+    shared = TrainConfig(f_feature_dim=48)  # F reads the autoencoder's feature: its width is the AE's
+    assert shared.f_width == shared.feature_dim

@@ -40,6 +40,11 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
         "dyn": ForwardDynamics(f, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden, cfg.dynamics,
                                geometry),
     }
+    if cfg.f_width != f:  # F on a wider feature of its own, from a stream of its own: the nets built after it
+        with torch.random.fork_rng(devices=[]):  # get the initial weights they get without it
+            torch.manual_seed(cfg.seed + 1)
+            models["dyn"] = ForwardDynamics(cfg.f_width, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden,
+                                            cfg.dynamics, geometry)
     if cfg.method == "vae":
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:
@@ -48,7 +53,7 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     if cfg.ae_state_weight > 0:  # stage 1's state head (train/steps.py, ae_step)
         models["ae_head"] = mlp([f, cfg.hidden, targets])
     if cfg.f_encoder == "state":  # F's own encoder, trained in stage 1 on the state alone
-        models["f_enc"] = ConvStateEncoder(sizes.image_size, f, targets, cfg.hidden)
+        models["f_enc"] = ConvStateEncoder(sizes.image_size, cfg.f_width, targets, cfg.hidden)
     if cfg.ema > 0:
         models["gen_ema"] = copy.deepcopy(models["gen"]).requires_grad_(False)
     return nn.ModuleDict(models)

@@ -56,6 +56,8 @@ class TrainConfig:
     f_encoder_steps: int = 0  # with f_encoder = state, stage 1 lasts max(ae_steps, this): the autoencoder trains in
     # its first ae_steps, F's encoder throughout (its extra steps draw from a stream of their own, so G and D see
     # the same random numbers as without them)
+    f_feature_dim: int = 0  # with f_encoder = state, the width of F's own feature (0: feature_dim): a rope's 80-d
+    # state reads out of 16 numbers no better than ~4 cm (docs/results.md)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
     # motion (in the object's frame where the state has a pose) to the current state read from the feature;
     # residual_action: the same, the motion predicted from the action alone (a rigid object's, in its frame; models/dynamics.py)
@@ -99,6 +101,11 @@ class TrainConfig:
     def stage1_steps(self) -> int:
         """Stage 1's length: the autoencoder's steps, or F's encoder's where it trains longer."""
         return max(self.ae_steps, self.f_encoder_steps) if self.f_encoder == "state" else self.ae_steps
+
+    @property
+    def f_width(self) -> int:
+        """The width of the feature F reads: its own encoder's (f_feature_dim, if set) or the autoencoder's."""
+        return self.f_feature_dim if self.f_encoder == "state" and self.f_feature_dim else self.feature_dim
 
     @property
     def latent_width(self) -> int:
@@ -156,7 +163,7 @@ class TrainConfig:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
         for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise",
-                     "ae_state_weight", "cond_noise", "f_encoder_steps"):
+                     "ae_state_weight", "cond_noise", "f_encoder_steps", "f_feature_dim"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:
