@@ -13,7 +13,7 @@ ROPE = {"dim": 6, "fields": [{"name": "particles", "units": "m", "start": 0, "st
 
 def test_the_geometry_reads_the_pose_off_the_layout():
     assert StateGeometry.of(ROLLER, 3) == StateGeometry(3, (2,), (0, 1), 2)
-    assert StateGeometry.of(ROPE, 6) == StateGeometry(6)  # points but no heading: no object frame
+    assert StateGeometry.of(ROPE, 6) == StateGeometry(6, chain=(0, 6))  # points, no heading: no pose, a chain
     assert StateGeometry.of(None, 4) == StateGeometry(4)
 
 
@@ -26,10 +26,10 @@ def test_the_readout_target_and_its_inverse_round_trip():
     assert torch.allclose(state_from_readout(g, target, mean, std), state, atol=1e-6)
 
 
-def residual_model(geometry, state, move):
+def residual_model(geometry, state, move, mode="residual"):
     """A residual F whose readout says `state` and whose MLP says `move` (in units of its motion scale)."""
     dim = geometry.dim
-    dyn = ForwardDynamics(4, 2, dim, 0, 8, "residual", geometry)
+    dyn = ForwardDynamics(4, 2, dim, 0, 8, mode, geometry)
     dyn.read_state = lambda feature: state.expand(*feature.shape[:-1], dim)
     dyn.net = Constant(move)
     return dyn
@@ -110,3 +110,37 @@ def test_a_wider_f_feature_leaves_the_other_nets_as_they_were():
     assert plain["dyn"].net[0].in_features == 16 + 3
     shared = TrainConfig(f_feature_dim=48)  # F reads the autoencoder's feature: its width is the AE's
     assert shared.f_width == shared.feature_dim
+
+
+CHAIN = {"dim": 8, "fields": [{"name": "particles", "units": "m", "start": 0, "stop": 8}]}
+
+
+@pytest.mark.parametrize("turn", [0.0, math.pi / 2, 2.2])
+def test_a_chains_points_move_in_their_own_frame(turn):
+    g = StateGeometry.of(CHAIN, 8)
+    assert g.chain == (0, 8) and g.position is None
+    c, s = math.cos(turn), math.sin(turn)
+    line = torch.tensor([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0]])  # a straight chain along x, then turned
+    state = (line @ torch.tensor([[c, s], [-s, c]])).flatten()
+    move = torch.tensor([0.01, 0.0, 0.0, 0.02, 0.0, 0.0, -0.01, 0.03])  # (along, left of) the chain at each point
+    dyn = residual_model(g, state, move, "residual_local")
+    nxt, _ = dyn(torch.zeros(1, 4), torch.zeros(1, 2))
+    tangent, normal = torch.tensor([c, s]), torch.tensor([-s, c])
+    expected = state.view(4, 2) + move.view(4, 2)[:, :1] * tangent + move.view(4, 2)[:, 1:] * normal
+    assert torch.allclose(nxt[0] * dyn.std + dyn.mean, expected.flatten(), atol=1e-6)
+    plain = residual_model(g, state, move)  # residual: the same chain moves in the world frame
+    assert torch.allclose(plain(torch.zeros(1, 4), torch.zeros(1, 2))[0][0], state + move, atol=1e-7)
+
+
+def test_a_bent_chain_gets_one_frame_per_point():
+    from ndiv_train.models.dynamics import chain_frames
+
+    points = torch.tensor([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])  # a right angle at the middle point
+    tangent, normal = chain_frames(points)
+    r = math.sqrt(0.5)
+    assert torch.allclose(tangent, torch.tensor([[1.0, 0.0], [r, r], [0.0, 1.0]]), atol=1e-6)
+    assert torch.allclose(normal, torch.tensor([[0.0, 1.0], [-r, r], [-1.0, 0.0]]), atol=1e-6)
+    dyn = ForwardDynamics(4, 2, 6, 0, 8, "residual_local", StateGeometry.of(CHAIN | {"dim": 6, "fields": [
+        {"name": "particles", "units": "m", "start": 0, "stop": 6}]}, 6))
+    dyn.set_scales(torch.zeros(6), torch.ones(6), torch.zeros(2, 6), torch.tensor([[0.3] * 6, [0.0] * 6]))
+    assert torch.allclose(dyn.motion, torch.full((6,), math.sqrt(0.09 / 2)))  # one isotropic scale for the chain

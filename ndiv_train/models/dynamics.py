@@ -11,6 +11,11 @@ Two forms (`dynamics` in the config):
   its own frame is a function of the action alone, wherever it lies and however it is turned. Angle
   fields are read out as (cos, sin) and their differences wrapped, so a heading near -pi and one near pi
   are near. The state's fields come from the file's `state_layout` (specs/dataset.md).
+- `residual_local`: as `residual`, and where the state is a chain of points (one field of >= 3 (x, y)
+  points in metres, as the rope's particles) each point's motion is predicted in its own frame: along
+  the chain's tangent there and its left normal, rotated by the read-out shape. A push is given in
+  the rope's own frame (where along it, which way from its normal), so the same push moves a bent
+  rope's points the same way relative to the rope, wherever it lies.
 - `residual_action`: as `residual`, the motion predicted from the action alone (an MLP on the action;
   the feature still gives the current state and the next image's feature): a rigid object's motion in
   its own frame is a function of the action, so F need not learn to ignore 16 feature inputs.
@@ -33,6 +38,7 @@ class StateGeometry:
     angles: tuple[int, ...] = ()
     position: tuple[int, int] | None = None  # (x dim, y dim) of the object's position
     heading: int | None = None
+    chain: tuple[int, int] | None = None  # (start, stop) of a field of >= 3 (x, y) points: a chain (the rope)
 
     @classmethod
     def of(cls, layout: dict | None, dim: int) -> "StateGeometry":
@@ -44,6 +50,9 @@ class StateGeometry:
         points = [f for f in fields if f["units"] == "m" and f["stop"] - f["start"] == 2]
         if len(headings) == 1 and len(points) == 1:
             return cls(dim, angles, (points[0]["start"], points[0]["start"] + 1), headings[0]["start"])
+        chains = [f for f in fields if f["units"] == "m" and f["stop"] - f["start"] >= 6 and (f["stop"] - f["start"]) % 2 == 0]
+        if not headings and len(chains) == 1:
+            return cls(dim, angles, chain=(chains[0]["start"], chains[0]["stop"]))
         return cls(dim, angles)
 
     def linear(self) -> list[int]:
@@ -72,6 +81,15 @@ def state_from_readout(geometry: StateGeometry, out: torch.Tensor, mean: torch.T
         cos, sin = out[..., len(lin)::2], out[..., len(lin) + 1::2]
         state[..., list(geometry.angles)] = torch.atan2(sin, cos)
     return state
+
+
+def chain_frames(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(tangent, left normal), unit, at each point of chains (..., P, 2): central differences inside,
+    one-sided at the ends."""
+    d = torch.cat([points[..., 1:2, :] - points[..., :1, :], points[..., 2:, :] - points[..., :-2, :],
+                   points[..., -1:, :] - points[..., -2:-1, :]], dim=-2)
+    tangent = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    return tangent, torch.stack([-tangent[..., 1], tangent[..., 0]], -1)
 
 
 def wrap(x: torch.Tensor) -> torch.Tensor:
@@ -106,6 +124,9 @@ class ForwardDynamics(nn.Module):
         if pos is not None:  # one isotropic scale for the position, which is rotated
             rms = motion[:, list(pos)].pow(2).sum(-1).mean().div(2).sqrt()
             motion[:, list(pos)] = rms
+        if self.mode == "residual_local" and self.geometry.chain is not None:  # and for a chain's points
+            a, b = self.geometry.chain
+            motion[:, a:b] = motion[:, a:b].pow(2).mean().sqrt()
         self.motion.copy_(motion.pow(2).mean(0).sqrt().clamp_min(1e-6))
 
     def difference(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -141,6 +162,12 @@ class ForwardDynamics(nn.Module):
             dx, dy = move[..., x], move[..., y]
             move = move.clone()
             move[..., x], move[..., y] = c * dx - s * dy, s * dx + c * dy
+        if self.mode == "residual_local" and g.chain is not None:  # each point's motion in its own frame
+            a, b = g.chain
+            tangent, normal = chain_frames(current[..., a:b].unflatten(-1, (-1, 2)))
+            local = move[..., a:b].unflatten(-1, (-1, 2))
+            move = move.clone()
+            move[..., a:b] = (local[..., :1] * tangent + local[..., 1:] * normal).flatten(-2)
         nxt = current + move
         if g.angles:
             idx = list(g.angles)

@@ -21,7 +21,7 @@ from ndiv_data.io.atomic import write_text_atomic
 METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
 LR_DECAYS = ("none", "linear")
-DYNAMICS = ("direct", "residual", "residual_action")
+DYNAMICS = ("direct", "residual", "residual_local", "residual_action")
 F_ENCODERS = ("shared", "state")
 NDIV_KERNELS = ("fused", "autograd")
 CONDITIONS = ("state", "none")
@@ -60,6 +60,7 @@ class TrainConfig:
     # state reads out of 16 numbers no better than ~4 cm (docs/results.md)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
     # motion (in the object's frame where the state has a pose) to the current state read from the feature;
+    # residual_local: residual, and a chain's points (the rope's) each move in their own tangent/normal frame;
     # residual_action: the same, the motion predicted from the action alone (a rigid object's, in its frame; models/dynamics.py)
     lr_ae: float = 1e-3
     lr_g: float = 3e-4
