@@ -101,3 +101,16 @@ def test_cli_image_states_on_a_fixed_state_task_is_one_line(tmp_path):
         lines = done.stderr.strip().splitlines()
         assert done.returncode != 0 and len(lines) == 1 and message in lines[0], done.stderr
         assert not list(tmp_path.rglob("*.h5"))
+
+
+def test_a_loader_yields_the_rows_only_and_their_own_states(roller):
+    from ndiv_data.loaders.core import RowReader, make_options
+
+    path = roller / "with" / "sparse.h5"
+    reader = RowReader(path, make_options(split=None))
+    base = RowReader(roller / "without" / "sparse.h5", make_options(split=None))
+    assert len(reader) == len(base) == SMALL["n"]
+    got, want = reader.batch(list(range(len(reader)))), base.batch(list(range(len(base))))
+    assert got["state_index"].max() < SMALL["states"]
+    for name in ("state", "state_image", "action", "next_state"):
+        np.testing.assert_array_equal(got[name], want[name])
