@@ -44,10 +44,9 @@ def main(argv=None) -> int:
     if run.config.dynamics == "direct":
         print(f"error: {args.run} uses dynamics = direct: its F reads no current state", file=sys.stderr)
         return 2
-    acting = run.info.num_states - run.info.image_states
     out = {"run": str(args.run), "f_encoder": run.config.f_encoder, "f_width": run.config.f_width,
            "held_out": readout_error(run, args.dense),
-           "train": readout_error(run, run.data_path, np.arange(min(args.train_states, acting)))}
+           "train": readout_error(run, run.data_path, np.arange(min(args.train_states, run.info.acting_states)))}
     evaluation = args.run / "eval.json"
     if evaluation.exists():
         rows = json.loads(evaluation.read_text())["rows"]

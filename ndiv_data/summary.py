@@ -19,7 +19,7 @@ def summary_lines(path) -> list[str]:
             f"file        {info.path} ({os.path.getsize(info.path) / 1e6:.1f} MB)",
             f"schema      ndiv.dataset {info.schema_version}",
             f"task        {info.task}    kind {info.kind}    seed {info.seed}",
-            f"rows        {info.num_samples} samples over {info.num_states - info.image_states} states"
+            f"rows        {info.num_samples} samples over {info.acting_states} states"
             + (f" (+ {info.image_states} image-only)" if info.image_states else "") + f"    images {info.image_size}x{info.image_size} RGB",
             "actions     " + ", ".join(
                 f"{n} [{lo:g}, {hi:g}] {u}" for n, u, lo, hi in

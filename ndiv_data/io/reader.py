@@ -37,6 +37,11 @@ class DatasetInfo:
     image_states: int = 0  # sparse, since 1.2.0: the states table's last K states are image-only (no rows)
 
     @property
+    def acting_states(self) -> int:
+        """The states rows may point at: the states table less its image-only states."""
+        return self.num_states - self.image_states
+
+    @property
     def action_dim(self) -> int:
         return len(self.action_names)
 

@@ -77,11 +77,9 @@ def _check_values(f: h5py.File, path: Path, info: DatasetInfo, dsets: dict) -> N
         if failed:
             problems.setdefault(kind, f"{path}: {message}")
 
-    acting = info.num_states - info.image_states  # the image-only states have no rows
-
     def index(s):
-        note("index", s.size and (s.min() < 0 or s.max() >= acting),
-             f"state_index points outside the {acting} states that have rows")
+        note("index", s.size and (s.min() < 0 or s.max() >= info.acting_states),
+             f"state_index points outside the {info.acting_states} states that have rows")
 
     def finite(s):
         note("finite", not np.all(np.isfinite(s)), "action or next_state holds NaN or inf")
