@@ -3,9 +3,10 @@
     python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv, ndiv+codes x seeds 0-2
     python scripts/reproduce.py --quick    # a few minutes: ball only, 5,700-step fits from the presets, 1 seed
 
-Multi-state tasks (rope, roller) also get dense_seen.h5 (`--seen-states 4`, the first four training
-states), and every run of them is evaluated on it too, into RUN/eval_seen.json (the seen-states
-protocol, specs/evaluation.md section 7; not re-simulated), which the report shows as separate tables.
+Multi-state tasks (rope, roller) get 10 held-out states (`--test-states 10`, `--dense-n 8000`: n = 4,000
+samples per state and row), 20,000 image-only states for the encoders (`--image-states 20000`), and
+dense_seen.h5 (`--seen-states 4`, the first four training states); every run of them is evaluated
+on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.md section 7; not re-simulated), which the report shows as separate tables.
 
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
 report, scripts/resimulate.py), run as a child process and logged with its wall time to
@@ -42,6 +43,11 @@ FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seed
 QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10_000, "n_eval": None,
          "steps": 5700, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
+# Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at
+# 8,000 dense rows each (the same 40,000 samples per row as 4 x 10,000), and 20,000 states rendered without
+# pushes, from which the autoencoder and F's own encoder learn to read a state (docs/results.md, "Image-only
+# states for the encoders": F's heading error on roller 26% -> 22% of no-move's; rope's read-out 7.5 -> 2.2 cm).
+MULTI = {"test_states": 10, "dense_n": 8_000, "image_states": 20_000}
 
 
 def tool(name: str) -> str:
@@ -97,11 +103,14 @@ def multi_state(task: str) -> bool:
 
 def generate(log: Log, out: Path, task: str, cfg: dict) -> Path:
     folder = out / "data" / task
-    seen = ["--seen-states", str(SEEN_STATES)] if multi_state(task) else []
-    wanted = ["dense.h5"] + (["dense_seen.h5"] if seen else [])
+    multi = multi_state(task)
+    dense_n = cfg["dense_n"] if not multi or cfg.get("dense_n_set") else MULTI["dense_n"]
+    extra = ["--seen-states", str(SEEN_STATES), "--test-states", str(MULTI["test_states"]),
+             "--image-states", str(MULTI["image_states"])] if multi else []
+    wanted = ["dense.h5"] + (["dense_seen.h5"] if multi else [])
     if not all((folder / name).exists() for name in wanted):
         log.run(f"generate {task}", [tool("ndiv-data"), "generate", task, "--n", "600", "--dense-n",
-                                     str(cfg["dense_n"]), *seen, "--out", str(folder)])
+                                     str(dense_n), *extra, "--out", str(folder)])
     return folder
 
 
@@ -155,11 +164,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", help="comma-separated seeds")
     parser.add_argument("--steps", type=int, help="stage-2 steps per fit (default: the trainer's, or quick's)")
     parser.add_argument("--ae-steps", type=int, help="stage-1 (autoencoder) steps per fit")
-    parser.add_argument("--dense-n", type=int, help="dense rows per held-out state (half truth, half oracle)")
+    parser.add_argument("--dense-n", type=int, help="dense rows per held-out state (half truth, half oracle); default 20,000 on ball, 8,000 on rope and roller")
     parser.add_argument("--n-eval", type=int, help="samples per state and row (at most dense-n / 2)")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="fits in parallel")
     args = parser.parse_args(argv)
-    cfg = dict(QUICK if args.quick else FULL)
+    cfg = dict(QUICK if args.quick else FULL, dense_n_set=args.dense_n is not None)
     for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)

@@ -14,9 +14,10 @@ LEARNING_FIELDS = {f.name for f in dataclasses.fields(TrainConfig)} - set(RUN_FI
 
 
 def test_presets_ship_for_the_tuned_rows():
-    assert {"ball/vae", "ball/gan", "ball/ndiv", "ball/ndiv+codes", "rope/ndiv", "roller/ndiv"} <= set(preset_names())
+    rows = {"vae", "gan", "ndiv", "ndiv+codes"}
+    assert {f"{task}/{row}" for task in ("ball", "rope", "roller") for row in rows} <= set(preset_names())
     assert preset_path("ball", "ndiv") == PRESETS_DIR / "ball" / "ndiv.toml"
-    assert preset_path("rope", "vae") is None and preset_path("no-such-task", "ndiv") is None
+    assert preset_path("rope", "msgan") is None and preset_path("no-such-task", "ndiv") is None
 
 
 @pytest.mark.parametrize("name", preset_names())

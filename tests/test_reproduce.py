@@ -51,3 +51,21 @@ def test_presets_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
     assert (config["ndiv+codes"]["latent_codes"], config["ndiv+codes"]["ndiv_lambda"]) == (8, 40.0)
     assert rep.FULL["presets"] and rep.QUICK["presets"]  # the quick run starts from the presets too
     assert rep.QUICK["quick_configs"] and not rep.FULL["quick_configs"]
+
+
+def test_multi_state_tasks_get_ten_held_out_states_and_image_only_states(tmp_path):
+    rep = load_script("reproduce")
+    seen = {}
+
+    class Capture:
+        def run(self, label, argv, env=None):
+            seen[label] = argv
+
+    for task in ("ball", "rope"):
+        rep.generate(Capture(), tmp_path, task, dict(rep.FULL))
+    rep.generate(Capture(), tmp_path / "set", "roller", dict(rep.FULL, dense_n=600, dense_n_set=True))
+    option = lambda label, name: seen[label][seen[label].index(name) + 1] if name in seen[label] else None
+    assert [option("generate ball", o) for o in ("--dense-n", "--test-states", "--image-states")] == ["20000", None, None]
+    assert [option("generate rope", o) for o in ("--dense-n", "--test-states", "--image-states", "--seen-states")] == \
+        ["8000", "10", "20000", "4"]
+    assert option("generate roller", "--dense-n") == "600"  # --dense-n on the command line applies to every task
