@@ -37,7 +37,7 @@ def fit_command(
     """
     from ndiv_train.train.config import load_config_file, parse_assignments
     from ndiv_train.train.fit import fit
-    from ndiv_train.train.runs import plan_run, preset_line
+    from ndiv_train.train.runs import image_states_note, plan_run, preset_line
 
     values = load_config_file(config) if config else {}
     options = {"method": method, "seed": seed, "steps": steps, "ae_steps": ae_steps, "device": device}
@@ -47,6 +47,9 @@ def fit_command(
     if talk:
         if not resume:
             console.print(preset_line(plan))
+            note = image_states_note(plan)
+            if note:
+                console.print(note)
         console.print(f"{'resuming' if resume else 'training'} {plan.cfg.method} on {plan.data_path} -> {plan.run_dir}")
     result = fit(plan, nproc=nproc, progress=not quiet)
     if not talk:

@@ -32,7 +32,7 @@ def test_a_preset_is_complete_valid_and_names_its_row(name):
 
 def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_it(ball_dir, tmp_path):
     from ndiv_data.errors import NdivError
-    from ndiv_train.train.runs import plan_run, preset_line, write_run_files
+    from ndiv_train.train.runs import image_states_note, plan_run, preset_line, write_run_files
 
     sparse = ball_dir / "sparse.h5"
     ndiv = plan_run(sparse, tmp_path / "a", False, {})
@@ -55,6 +55,8 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
     assert blind.cfg.preset == "none" and preset_line(blind) == "no preset for ball/ndiv+blind: the trainer's defaults"
     other = plan_run(sparse, tmp_path / "f", False, {}, preset="rope/ndiv")
     assert other.cfg.preset == "rope/ndiv" and other.cfg.real_noise == 0.01
+    assert image_states_note(ndiv) is None  # F reads the autoencoder's feature
+    assert image_states_note(other).startswith("note: F's own encoder learns from this file's 1 state image only")
     with pytest.raises(NdivError, match="no preset 'ball/nope'"):
         plan_run(sparse, tmp_path / "g", False, {}, preset="nope")
     with pytest.raises(NdivError, match="--preset does not combine with --resume"):

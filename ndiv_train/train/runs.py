@@ -120,6 +120,16 @@ def preset_line(plan: RunPlan) -> str:
     return f"preset {plan.cfg.preset} ({preset_path(*plan.cfg.preset.split('/', 1)).relative_to(PRESETS_DIR.parents[1])})"
 
 
+def image_states_note(plan: RunPlan) -> str | None:
+    """A line for a run whose F has its own encoder on a file without image-only states: that encoder
+    then learns to read the few training images only (docs/results.md, "Image-only states for the encoders")."""
+    if plan.cfg.f_encoder != "state" or plan.info.image_states:
+        return None
+    n = plan.info.num_states
+    return (f"note: F's own encoder learns from this file's {n} state image{'s' if n != 1 else ''} only; the documented "
+            f"rows used 20,000 more (`ndiv-data generate {plan.info.task} --image-states 20000`)")
+
+
 def write_run_files(plan: RunPlan) -> None:
     """config.json and run.json of a new run (a resumed run keeps them, with the new config saved)."""
     try:
