@@ -6,7 +6,8 @@
 Multi-state tasks (rope, roller) get 10 held-out states (`--test-states 10`, `--dense-n 8000`: n = 4,000
 samples per state and row), 20,000 image-only states for the encoders (`--image-states 20000`), and
 dense_seen.h5 (`--seen-states 4`, the first four training states); every run of them is evaluated
-on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.md section 7; not re-simulated), which the report shows as separate tables.
+on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.md section 7; not
+re-simulated), which the report shows as separate tables.
 
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
 report, scripts/resimulate.py), run as a child process and logged with its wall time to
@@ -164,7 +165,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", help="comma-separated seeds")
     parser.add_argument("--steps", type=int, help="stage-2 steps per fit (default: the trainer's, or quick's)")
     parser.add_argument("--ae-steps", type=int, help="stage-1 (autoencoder) steps per fit")
-    parser.add_argument("--dense-n", type=int, help="dense rows per held-out state (half truth, half oracle); default 20,000 on ball, 8,000 on rope and roller")
+    parser.add_argument("--dense-n", type=int, help="dense rows per held-out state (half truth, half oracle); "
+                                                    "default 20,000 on ball, 8,000 on rope and roller")
     parser.add_argument("--n-eval", type=int, help="samples per state and row (at most dense-n / 2)")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="fits in parallel")
     args = parser.parse_args(argv)
