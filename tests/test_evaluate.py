@@ -42,7 +42,7 @@ class RegionSampler:
     def prior(self, n, rng):
         return rng.uniform(0, 1, (n, 2))
 
-    def decode(self, state, z):
+    def decode(self, state, z, rng):
         return 2 * z - 1  # a uniform "generator": its segments leave the valid set
 
 

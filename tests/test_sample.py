@@ -73,3 +73,34 @@ def test_load_run_api(trained):
     assert run.predict_next_image(s, img, a[:, :4]).shape == (3, 4, 16, 16, 3)
     phys = run.denormalize(a)
     assert np.allclose(phys, (a + 1) * 0.5 * 4.0 - 2.0, atol=1e-5)
+
+
+def test_noisy_sampling_draws_each_samples_conditioning_noise_after_its_latent(trained):
+    """sample_cond_noise: G reads feature + cond_noise * eps, eps drawn per sample from the same rng after z;
+    without it G reads the clean feature and the rng gives the same z (the clean stream is unchanged)."""
+    import dataclasses
+    import torch
+
+    run = load_run(trained / "run")
+    s, img, _ = run.load_states(trained / "dense.h5")
+    clean = run.sample_actions(s, img, 6, rng=3)
+    rng = np.random.default_rng(3)
+    z = run.draw_latents(len(s), 6, rng)
+    feature = run.conditioning(s, img)
+    with torch.no_grad():
+        assert np.array_equal(clean, run.nets["gen_ema"](feature, torch.as_tensor(z)).clamp(-1, 1).numpy())
+        run.config = dataclasses.replace(run.config, cond_noise=0.5, sample_cond_noise=True)
+        eps = rng.standard_normal((len(s), 6, feature.shape[1])).astype(np.float32)
+        by_hand = run.nets["gen_ema"](feature[:, None] + 0.5 * torch.as_tensor(eps), torch.as_tensor(z)).clamp(-1, 1)
+    noisy = run.sample_actions(s, img, 6, rng=3)
+    assert np.allclose(noisy, by_hand.numpy(), rtol=0, atol=1e-6) and not np.allclose(noisy, clean, atol=1e-3)
+    assert np.array_equal(noisy, run.sample_actions(s, img, 6, rng=3))  # deterministic for a seed
+    run.config = dataclasses.replace(run.config, condition="none")
+    assert run.sampling_noise == 0  # a state-blind run reads zeros: nothing to blur
+
+
+def test_noisy_sampling_needs_conditioning_noise(trained, tmp_path, capsys):
+    code = run_cli(app, "ndiv-train", ["fit", "--data", str(trained / "sparse.h5"), "--out", str(tmp_path / "r"),
+                                       "--set", "sample_cond_noise=true"])
+    assert code == 1 and "error: sample_cond_noise = true adds the training's conditioning noise" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "config.json").exists()

@@ -68,7 +68,7 @@ def evaluate_samplers(truth: Truth, train: TrainSamples, samplers: dict, seed: i
             sampler = samplers.get(name)
             if getattr(sampler, "prior", None) is not None:  # latent models: safe interpolation
                 scores.update(scoring.interpolation_validity(
-                    lambda z: sampler.decode(state, z), sampler.prior, state, truth, rng))
+                    lambda z: sampler.decode(state, z, rng), sampler.prior, state, truth, rng))
             per_state[name].append(scores)
             samples[f"{name}/{state.row}/actions"] = truth.denormalize(actions[:KEEP_SAMPLES])
             if next_states is not None:

@@ -32,8 +32,9 @@ class RunSampler:
     def prior(self, n: int, rng: np.random.Generator) -> np.ndarray:
         return self.run.draw_latents(1, n, rng)[0]
 
-    def decode(self, state: StateTruth, z: np.ndarray) -> np.ndarray:
-        return self.run.sample_actions(state.state[None], state.image[None], len(z), z=z[None])[0].astype(np.float64)
+    def decode(self, state: StateTruth, z: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """G's actions for the latents z; `rng` draws the conditioning noise of a sample_cond_noise run (only)."""
+        return self.run.sample_actions(state.state[None], state.image[None], len(z), z=z[None], rng=rng)[0].astype(np.float64)
 
 
 class DrsSampler(RunSampler):

@@ -57,7 +57,7 @@ def sample_to_file(run_dir, out, n: int, data=None, states: str | None = None, s
     s, img, ids = run.load_states(source, rows)
     rng = np.random.default_rng(seed)
     z = run.draw_latents(len(s), n, rng)
-    actions = run.sample_actions(s, img, n, z=z)
+    actions = run.sample_actions(s, img, n, z=z, rng=rng)  # rng: a noisy-sampling run's conditioning noise
     arrays = {
         "action": run.denormalize(actions).reshape(-1, run.info.action_dim),
         "state_index": np.repeat(np.arange(len(s), dtype=np.int32), n),

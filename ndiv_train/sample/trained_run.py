@@ -73,14 +73,28 @@ class TrainedRun:
                                   self.latent_codes)
 
     # --- actions and outcomes -----------------------------------------------------------------
+    @property
+    def sampling_noise(self) -> float:
+        """The std of the noise sampling adds to G's conditioning: cond_noise with sample_cond_noise, else 0."""
+        noisy = self.config.sample_cond_noise and self.config.condition != "none"
+        return self.config.cond_noise if noisy else 0.0
+
     @torch.no_grad()
     def sample_actions(self, states, images, n: int, z=None, rng=None) -> np.ndarray:
-        """(M, n, A) normalised actions, clipped to [-1, 1]; z (M, n, latent_dim) given or drawn with `rng`."""
+        """(M, n, A) normalised actions, clipped to [-1, 1]; z (M, n, latent_dim) given or drawn with `rng`.
+        A run with sample_cond_noise also draws each sample's conditioning noise from `rng`, after z."""
+        rng = np.random.default_rng(rng)  # a Generator passes through unchanged
         feature = self.conditioning(states, images)
         z = self.draw_latents(len(feature), n, rng) if z is None else np.asarray(z, np.float32)
         gen = self.nets["gen_ema"] if "gen_ema" in self.nets else self.nets["gen"]
-        out = [gen(feature, torch.as_tensor(z[:, i:i + CHUNK], device=self.device)).clamp(-1, 1).cpu().numpy()
-               for i in range(0, z.shape[1], CHUNK)]
+        out = []
+        for i in range(0, z.shape[1], CHUNK):
+            zi = torch.as_tensor(z[:, i:i + CHUNK], device=self.device)
+            cond = feature
+            if self.sampling_noise > 0:  # (M, k, F): a draw per sample, as training draws one per row
+                eps = rng.standard_normal((*zi.shape[:2], feature.shape[-1])).astype(np.float32)
+                cond = feature[:, None, :] + self.sampling_noise * torch.as_tensor(eps, device=self.device)
+            out.append(gen(cond, zi).clamp(-1, 1).cpu().numpy())
         return np.concatenate(out, axis=1)
 
     @torch.no_grad()

@@ -87,6 +87,9 @@ class TrainConfig:
     cond_noise: float = 0.0  # > 0: N(0, std^2) noise on the state feature G, D and the cVAE are conditioned on
     # in training (the features are layer-normalised: unit variance per dim), so nearby states share their
     # actions: a bandwidth of the conditional, for data with few actions per state (docs/training.md)
+    sample_cond_noise: bool = False  # true: sampling adds the same N(0, cond_noise^2) noise to the feature, a fresh
+    # draw per sample, so G reads conditions from the distribution it was trained on and samples the smoothed
+    # conditional E_eps p(a | f + eps); false: G reads the clean feature (training is the same either way)
     real_noise: float = 0.0  # > 0: N(0, std^2) noise on the real actions of each step (normalised box),
     # "instance noise": G (or the cVAE) then fits the training actions smoothed by that kernel
     preset: str = "none"  # the preset this run started from (TASK/ROW, train/presets.py), or none: a record only
@@ -154,6 +157,8 @@ class TrainConfig:
             raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
         if self.latent_codes and self.method == "vae":
             raise NdivError("latent_codes is for the GAN methods: the cVAE's posterior is a Gaussian (set latent_codes=0)")
+        if self.sample_cond_noise and self.cond_noise == 0:
+            raise NdivError("sample_cond_noise = true adds the training's conditioning noise at sampling: set cond_noise > 0")
         if not 0 <= self.ema < 1:
             raise NdivError(f"ema must lie in [0, 1), got {self.ema}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
