@@ -67,8 +67,8 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
 def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task):
     plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
     # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none
-    assert {k for k in plain if plain[k] != blind[k]} <= {"condition", "cond_noise"}
-    assert blind["condition"] == "none" and blind["cond_noise"] == 0
+    assert {k for k in plain if plain[k] != blind[k]} <= {"condition", "cond_noise", "sample_cond_noise"}
+    assert blind["condition"] == "none" and blind["cond_noise"] == 0 and blind["sample_cond_noise"] is False
 
 
 def test_a_saved_config_without_a_later_field_takes_the_value_it_trained_with():
