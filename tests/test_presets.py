@@ -63,7 +63,7 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
         plan_run(sparse, tmp_path / "a", True, {}, preset="none")
 
 
-@pytest.mark.parametrize("task, tuned", [("rope", set()), ("roller", {"d_action_scale"})])
+@pytest.mark.parametrize("task, tuned", [("rope", {"d_action_scale"}), ("roller", {"d_action_scale"})])
 def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task, tuned):
     plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
     # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none; `tuned`:
