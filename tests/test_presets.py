@@ -63,14 +63,14 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
         plan_run(sparse, tmp_path / "a", True, {}, preset="none")
 
 
-@pytest.mark.parametrize("task, tuned", [("rope", {"d_action_scale"}), ("roller", {"d_action_scale"})])
-def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task, tuned):
+@pytest.mark.parametrize("task", ["rope", "roller"])
+def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task):
     plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
-    # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none; `tuned`:
-    # fields the conditional row changed after the blind row was measured, which keeps its measured value
-    assert {k for k in plain if plain[k] != blind[k]} == {"condition", "cond_noise", "sample_cond_noise"} | tuned
+    # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none; and it keeps
+    # d_action_scale = 1, the value its rows were measured with, which the conditional row raised to 2 later
+    assert {k for k in plain if plain[k] != blind[k]} == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale"}
     assert blind["condition"] == "none" and blind["cond_noise"] == 0 and blind["sample_cond_noise"] is False
-    assert all(blind[k] == 1.0 for k in tuned)  # d_action_scale 1, as the blind rows were measured
+    assert (blind["d_action_scale"], plain["d_action_scale"]) == (1.0, 2.0)
 
 
 def test_a_saved_config_without_a_later_field_takes_the_value_it_trained_with():
