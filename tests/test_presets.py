@@ -68,7 +68,8 @@ def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task):
     plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
     # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none; and it keeps
     # d_action_scale = 1, the value its rows were measured with, which the conditional row raised to 2 later
-    assert {k for k in plain if plain[k] != blind[k]} == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale"}
+    differ = {k for k in plain if plain[k] != blind[k]}
+    assert differ == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale"}
     assert blind["condition"] == "none" and blind["cond_noise"] == 0 and blind["sample_cond_noise"] is False
     assert (blind["d_action_scale"], plain["d_action_scale"]) == (1.0, 2.0)
 

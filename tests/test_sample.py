@@ -102,5 +102,6 @@ def test_noisy_sampling_draws_each_samples_conditioning_noise_after_its_latent(t
 def test_noisy_sampling_needs_conditioning_noise(trained, tmp_path, capsys):
     code = run_cli(app, "ndiv-train", ["fit", "--data", str(trained / "sparse.h5"), "--out", str(tmp_path / "r"),
                                        "--set", "sample_cond_noise=true"])
-    assert code == 1 and "error: sample_cond_noise = true adds the training's conditioning noise" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 1 and "error: sample_cond_noise = true adds the training's conditioning noise" in err
     assert not (tmp_path / "r" / "config.json").exists()

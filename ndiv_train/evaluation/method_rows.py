@@ -34,7 +34,8 @@ class RunSampler:
 
     def decode(self, state: StateTruth, z: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """G's actions for the latents z; `rng` draws the conditioning noise of a sample_cond_noise run (only)."""
-        return self.run.sample_actions(state.state[None], state.image[None], len(z), z=z[None], rng=rng)[0].astype(np.float64)
+        actions = self.run.sample_actions(state.state[None], state.image[None], len(z), z=z[None], rng=rng)
+        return actions[0].astype(np.float64)
 
 
 class DrsSampler(RunSampler):

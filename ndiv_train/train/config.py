@@ -158,7 +158,8 @@ class TrainConfig:
         if self.latent_codes and self.method == "vae":
             raise NdivError("latent_codes is for the GAN methods: the cVAE's posterior is a Gaussian (set latent_codes=0)")
         if self.sample_cond_noise and self.cond_noise == 0:
-            raise NdivError("sample_cond_noise = true adds the training's conditioning noise at sampling: set cond_noise > 0")
+            raise NdivError("sample_cond_noise = true adds the training's conditioning noise at sampling: "
+                            "set cond_noise > 0")
         if not 0 <= self.ema < 1:
             raise NdivError(f"ema must lie in [0, 1), got {self.ema}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
