@@ -34,7 +34,7 @@ demo: install
 	$(BIN)/python scripts/reproduce.py --quick; \
 	echo "main job done in $$(( $$(date +%s) - start )) s: data in data/$(TASK)/, runs and report in runs/reproduce-quick/ (report/table1.md, fig2_$(TASK).png)"
 
-## Table 1 and Figures 2-3: every task x {vae, gan, ndiv, ndiv+codes} x 3 seeds, under 3 h here (docs/results.md says what it took)
+## Table 1 and Figures 2-3: every task x {vae, gan, ndiv} x 3 seeds and ball ndiv+codes, under 3 h here (docs/results.md says what it took)
 reproduce: install
 	$(BIN)/python scripts/reproduce.py
 

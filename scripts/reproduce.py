@@ -1,6 +1,6 @@
 """Reproduce Table 1 and Figures 2-3: generate, fit every task x method x seed, evaluate, re-simulate, report.
 
-    python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv, ndiv+codes x seeds 0-2
+    python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv x seeds 0-2 (ball: + ndiv+codes)
     python scripts/reproduce.py --quick    # a few minutes: ball only, 5,700-step fits from the presets, 1 seed
 
 Multi-state tasks (rope, roller) get 10 held-out states (`--test-states 10`, `--dense-n 8000`: n = 4,000
@@ -35,8 +35,12 @@ VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent wit
 # The full run trains each row with its preset, ndiv_train/presets/TASK/ROW.toml, where one exists (the
 # measured settings, each file saying why), as `ndiv-train fit` does by default; the quick run names
 # --preset none: the trainer's defaults with short fits.
-FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv,ndiv+codes", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
-        "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True, "quick_configs": False}
+FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
+        "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True, "quick_configs": False,
+        "extra_rows": {"ball": "ndiv+codes"}}
+# The full run's extra rows, per task, when --methods is not given: ndiv+codes on ball only. Its rope and roller
+# presets are not tuned (no conditioning noise; on data without image-only states it was below ndiv on every
+# claim metric, docs/results.md), and their 6 fits would take the run past 3 hours; `--methods` adds them.
 # The quick run (make demo): ball, one seed, every row from its preset at 5,700 steps (6,000 with the
 # autoencoder's), and where
 # scripts/quick/TASK-ROW.toml exists that file over the preset (what a short fit needs, with its figures).
@@ -156,6 +160,12 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
                 evaluate_argv(run, data / "dense_seen.h5", seen, cfg), threads_env(threads))
 
 
+def planned_runs(out: Path, tasks: list[str], methods: list[str], seeds: list[int], extra: dict) -> list[tuple]:
+    """(task, run folder, row, seed) of every fit: each task's methods, then its extra rows."""
+    rows = {task: methods + (extra[task].split(",") if task in extra else []) for task in tasks}
+    return [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in rows[task] for s in seeds]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, 5,700-step fits, 1 seed)")
@@ -182,7 +192,7 @@ def main(argv=None) -> int:
     log = Log(out, {**cfg, "quick": args.quick, "jobs": args.jobs})
     start = time.perf_counter()
     folders = {task: generate(log, out, task, cfg) for task in tasks}
-    runs = [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in methods for s in seeds]
+    runs = planned_runs(out, tasks, methods, seeds, {} if args.methods else cfg.get("extra_rows", {}))
     threads = max(1, (os.cpu_count() or 1) // args.jobs)
     def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
         fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)

@@ -69,3 +69,14 @@ def test_multi_state_tasks_get_ten_held_out_states_and_image_only_states(tmp_pat
     assert [option("generate rope", o) for o in ("--dense-n", "--test-states", "--image-states", "--seen-states")] == \
         ["8000", "10", "20000", "4"]
     assert option("generate roller", "--dense-n") == "600"  # --dense-n on the command line applies to every task
+
+
+def test_the_full_run_adds_ndiv_codes_on_ball_only_and_methods_names_every_row(tmp_path):
+    rep = load_script("reproduce")
+    full = rep.planned_runs(tmp_path, ["ball", "rope"], rep.FULL["methods"].split(","), [0], rep.FULL["extra_rows"])
+    assert [(task, row) for task, _, row, _ in full] == [("ball", "vae"), ("ball", "gan"), ("ball", "ndiv"),
+                                                         ("ball", "ndiv+codes"), ("rope", "vae"), ("rope", "gan"),
+                                                         ("rope", "ndiv")]
+    named = rep.planned_runs(tmp_path, ["rope"], ["ndiv", "ndiv+codes"], [1, 2], {})
+    assert [(run.name, seed) for _, run, _, seed in named] == [("rope-ndiv-s1", 1), ("rope-ndiv-s2", 2),
+                                                               ("rope-ndiv+codes-s1", 1), ("rope-ndiv+codes-s2", 2)]
