@@ -67,11 +67,12 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
 def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task):
     plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
     # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none; and it keeps
-    # d_action_scale = 1, the value its rows were measured with, which the conditional row raised to 2 later
+    # d_action_scale = 1 and 16,000 steps, the values its rows were measured with (the conditional row: 2, 32,000)
     differ = {k for k in plain if plain[k] != blind[k]}
-    assert differ == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale"}
+    assert differ == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale", "steps"}
     assert blind["condition"] == "none" and blind["cond_noise"] == 0 and blind["sample_cond_noise"] is False
     assert (blind["d_action_scale"], plain["d_action_scale"]) == (1.0, 2.0)
+    assert (blind["steps"], plain["steps"]) == (16000, 32000)
 
 
 def test_a_saved_config_without_a_later_field_takes_the_value_it_trained_with():
