@@ -49,7 +49,8 @@ def _final_models(run_dir):
     return load_checkpoint(list_checkpoints(run_dir)[-1])["models"]
 
 
-@pytest.mark.parametrize("method,extra", [("ndiv", {}), ("vae", {}), ("ndiv", {"cond_noise": 1.0, "d_action_scale": 2.0})])
+@pytest.mark.parametrize("method,extra", [("ndiv", {}), ("vae", {}),
+                                          ("ndiv", {"cond_noise": 1.0, "d_action_scale": 2.0})])
 def test_resumed_run_equals_uninterrupted(tiny, tmp_path, method, extra):
     cfg = dict(method=method, ae_steps=10, checkpoint_every=10, **extra)  # the conditioning noise's draws resume too
     train(tiny, tmp_path / "full", steps=30, **cfg)
