@@ -144,3 +144,70 @@ def test_a_bent_chain_gets_one_frame_per_point():
         {"name": "particles", "units": "m", "start": 0, "stop": 6}]}, 6))
     dyn.set_scales(torch.zeros(6), torch.ones(6), torch.zeros(2, 6), torch.tensor([[0.3] * 6, [0.0] * 6]))
     assert torch.allclose(dyn.motion, torch.full((6,), math.sqrt(0.09 / 2)))  # one isotropic scale for the chain
+
+
+PUSH = dict(units=("m", "rad", "N s"), low=(0.0, -math.pi, 0.003), high=(0.3, math.pi, 0.03))
+
+
+def chain_model(points: int = 4):
+    from ndiv_train.models.dynamics import ChainPush
+
+    layout = {"dim": 2 * points, "fields": [{"name": "particles", "units": "m", "start": 0, "stop": 2 * points}]}
+    torch.manual_seed(0)
+    return ForwardDynamics(4, 3, 2 * points, 0, 16, "residual_chain", StateGeometry.of(layout, 2 * points),
+                           ChainPush.of(**PUSH))
+
+
+def test_the_chain_inputs_place_the_contact_by_arc_length():
+    from ndiv_train.models.dynamics import CHAIN_INPUTS, chain_inputs
+
+    line = torch.tensor([[[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0]]])  # 0.3 m along x
+    x, tangent, normal = chain_inputs(line, torch.tensor([0.15]), torch.tensor([0.5]))
+    assert x.shape == (1, 4, CHAIN_INPUTS)
+    assert torch.allclose(tangent, torch.tensor([[[1.0, 0.0]]])) and torch.allclose(normal, torch.tensor([[[0.0, 1.0]]]))
+    quarter = 0.075  # lengths are in quarters of the chain's 0.3 m
+    expected = torch.tensor([[math.cos(0.5), math.sin(0.5), 0.5, (a - 0.15) / quarter, a / 0.3, (a - 0.15) / quarter, 0.0,
+                              1.0, 0.0] for a in (0.0, 0.1, 0.2, 0.3)])
+    assert torch.allclose(x[0], expected, atol=1e-6)
+    beyond, _, _ = chain_inputs(line, torch.tensor([0.5]), torch.tensor([0.0]))  # a contact past the end: clamped
+    assert torch.allclose(beyond[0, :, 2], torch.ones(4)) and torch.allclose(beyond[0, -1, 3], torch.tensor(0.0))
+
+
+@pytest.mark.parametrize("turn", [0.4, 2.5, -1.9])
+def test_a_pushed_chains_motion_turns_and_moves_with_the_chain(turn):
+    """The same push on the same chain, turned and moved on the table, moves each point the same way
+    relative to the chain: the motion is predicted in the contact's frame."""
+    dyn = chain_model()
+    dyn.set_scales(torch.zeros(8), torch.ones(8), torch.zeros(2, 8), torch.full((2, 8), 0.02))
+    bent = torch.tensor([[0.0, 0.0], [0.1, 0.02], [0.18, 0.08], [0.22, 0.17]])
+    c, s = math.cos(turn), math.sin(turn)
+    rot = torch.tensor([[c, -s], [s, c]])
+    moved = bent @ rot.T + torch.tensor([0.31, -0.12])
+    action = torch.tensor([[0.2, -0.6, 0.3], [-0.9, 0.8, -0.5]])  # normalised: two pushes
+    motions = []
+    for chain in (bent, moved):
+        state = chain.flatten()
+        dyn.read_state = lambda feature, state=state: state.expand(*feature.shape[:-1], 8)
+        nxt, _ = dyn(torch.zeros(2, 4), action)
+        motions.append((nxt * dyn.std + dyn.mean - state).view(2, 4, 2))
+    assert motions[0].abs().max() > 1e-4  # the net does move the points
+    assert torch.allclose(motions[1], motions[0] @ rot.T, atol=1e-6)
+
+
+def test_the_chain_motion_chunks_without_gradients_as_it_runs_with_them(monkeypatch):
+    import ndiv_train.models.dynamics as dynamics
+
+    dyn = chain_model()
+    chains = torch.randn(7, 4, 2) * 0.1
+    action = torch.rand(7, 3) * 2 - 1
+    whole = dyn.chain_motion(chains, action)
+    monkeypatch.setattr(dynamics, "CHAIN_CHUNK", 3)
+    with torch.no_grad():
+        assert torch.allclose(dyn.chain_motion(chains, action), whole, atol=1e-7)
+
+
+def test_the_chain_motion_needs_a_chain_and_a_push():
+    from ndiv_data.errors import NdivError
+
+    with pytest.raises(NdivError, match="residual_chain needs a chain state"):
+        ForwardDynamics(4, 2, 3, 0, 8, "residual_chain", StateGeometry.of(ROLLER, 3), None)

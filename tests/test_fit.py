@@ -262,6 +262,40 @@ def test_fs_row_subset_leaves_g_and_d_bit_identical(tiny, tmp_path):
     assert any(not torch.equal(v, runs[2]["dyn"][k]) for k, v in runs[8]["dyn"].items())  # F itself did change
 
 
+def test_f_steps_stops_f_and_leaves_g_and_d_bit_identical(tiny, tmp_path):
+    """F with f_steps = K: G, D and the EMA as without it, F as in a run of K stage-2 steps."""
+    base = dict(method="ndiv", ae_steps=10, dynamics="residual")
+    train(tiny, tmp_path / "all", steps=40, **base)
+    train(tiny, tmp_path / "stop", steps=40, f_steps=15, **base)
+    train(tiny, tmp_path / "short", steps=15, **base)
+    every, stop, short = (_final_models(tmp_path / n) for n in ("all", "stop", "short"))
+    for name in ("gen", "disc", "gen_ema", "ae"):
+        for key, value in every[name].items():
+            assert torch.equal(value, stop[name][key]), f"{name}.{key}"
+    for key, value in short["dyn"].items():
+        assert torch.equal(value, stop["dyn"][key]), f"dyn.{key}"
+    assert any(not torch.equal(v, stop["dyn"][k]) for k, v in every["dyn"].items())
+    log = read_log(tmp_path / "stop" / "metrics.csv")
+    assert all(bool(r["f"]) == (int(r["step"]) <= 25) for r in log if r["stage"] == "ndiv")
+
+
+def test_a_pushed_chain_with_a_coordinate_encoder_trains_and_predicts(tmp_path):
+    from tests.train_data import write_tiny
+
+    data = write_tiny(tmp_path / "chain.h5", state_dim=6, action_dim=2, action_units=["m", "rad"])
+    train(data, tmp_path / "r", method="ndiv", ae_steps=10, steps=20, dynamics="residual_chain", f_encoder="state",
+          f_encoder_steps=20, f_coords=True, f_readout="encoder", checkpoint_every=10, keep_checkpoints=5)
+    run = load_run(tmp_path / "r")
+    assert run.nets["f_enc"].conv[0].in_channels == 5 and run.nets["dyn"].chain_net.net[0].in_channels == 2 + 9
+    head, readout = run.nets["f_enc"].head.state_dict(), run.nets["dyn"].readout.state_dict()
+    assert head.keys() == readout.keys() and all(torch.equal(head[k], readout[k]) for k in head)  # F reads with it
+    first = load_checkpoint(list_checkpoints(tmp_path / "r")[0])["models"]
+    assert not torch.equal(first["dyn"]["readout.0.weight"], readout["0.weight"])  # copied when stage 2 began
+    s, img, _ = run.load_states(data)
+    nxt = run.predict_next_state(s, img, run.sample_actions(s, img, 5, rng=0))
+    assert nxt.shape == (len(s), 5, 6) and np.isfinite(nxt).all()
+
+
 @pytest.mark.parametrize("dynamics", ["residual", "residual_action"])
 def test_a_residual_forward_model_and_a_state_head_train_and_predict(tiny, tmp_path, dynamics):
     train(tiny, tmp_path / "r", method="ndiv", ae_steps=20, steps=40, dynamics=dynamics, ae_state_weight=1.0)

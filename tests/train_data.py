@@ -21,7 +21,7 @@ def cluster_centres(num_states: int, action_dim: int) -> np.ndarray:
 
 def write_tiny(path: Path, num_states: int = 2, per_state: int = 24, state_dim: int = 3, action_dim: int = 2,
                image_size: int = 16, kind: str = "sparse", task: str = "tiny", seed: int = 0,
-               noise: float = 0.03) -> Path:
+               noise: float = 0.03, action_units: list[str] | None = None) -> Path:
     rng = np.random.default_rng(seed)
     low, high = -2.0 * np.ones(action_dim), 2.0 * np.ones(action_dim)
     centres = cluster_centres(num_states, action_dim)
@@ -56,7 +56,7 @@ def write_tiny(path: Path, num_states: int = 2, per_state: int = 24, state_dim: 
     attrs = {
         "schema": schema.SCHEMA_NAME, "schema_version": schema.SCHEMA_VERSION, "task": task, "kind": kind,
         "seed": seed, "num_states": num_states, "num_samples": n,
-        "action_names": [f"a{i}" for i in range(action_dim)], "action_units": ["m"] * action_dim,
+        "action_names": [f"a{i}" for i in range(action_dim)], "action_units": action_units or ["m"] * action_dim,
         "action_low": low, "action_high": high,
         "state_layout": {"dim": state_dim, "fields": [{"name": "x", "units": "m", "start": 0, "stop": state_dim,
                                                        "description": "test state"}]},

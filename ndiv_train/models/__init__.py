@@ -11,7 +11,7 @@ from torch import nn
 from ndiv_train.models.autoencoder import ConvAutoencoder, ConvStateEncoder, MlpAutoencoder, images_to_tensor
 from ndiv_train.models.cvae import PosteriorEncoder
 from ndiv_train.models.discriminator import Discriminator
-from ndiv_train.models.dynamics import ForwardDynamics, StateGeometry, readout_width
+from ndiv_train.models.dynamics import ChainPush, ForwardDynamics, StateGeometry, readout_width
 from ndiv_train.models.generator import Generator, mlp
 
 
@@ -21,6 +21,15 @@ class Sizes:
     state_dim: int
     image_size: int
     state_layout: dict | None = None  # the file's state_layout: which dims are positions and angles
+    action_units: tuple[str, ...] = ()  # the file's action_units, action_low and action_high: where an action
+    action_low: tuple[float, ...] = ()  # pushes a chain (models/dynamics.py, ChainPush)
+    action_high: tuple[float, ...] = ()
+
+    @classmethod
+    def of(cls, info) -> "Sizes":
+        """The sizes of a dataset (ndiv_data's DatasetInfo)."""
+        return cls(info.action_dim, info.state_dim, info.image_size, info.state_layout, tuple(info.action_units),
+                   tuple(float(v) for v in info.action_low), tuple(float(v) for v in info.action_high))
 
 
 def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
@@ -29,6 +38,7 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     torch.manual_seed(cfg.seed)
     f = cfg.feature_dim
     geometry = StateGeometry.of(sizes.state_layout, sizes.state_dim)
+    push = ChainPush.of(sizes.action_units, sizes.action_low, sizes.action_high) if cfg.dynamics == "residual_chain" else None
     if cfg.state_encoder == "conv":
         ae = ConvAutoencoder(sizes.image_size, f)
     else:
@@ -38,13 +48,13 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
         "ae": ae,
         "gen": Generator(f, cfg.latent_width, sizes.action_dim, cfg.hidden),
         "dyn": ForwardDynamics(f, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden, cfg.dynamics,
-                               geometry),
+                               geometry, push),
     }
     if cfg.f_width != f:  # F on a wider feature of its own, from a stream of its own: the nets built after it
         with torch.random.fork_rng(devices=[]):  # get the initial weights they get without it
             torch.manual_seed(cfg.seed + 1)
             models["dyn"] = ForwardDynamics(cfg.f_width, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden,
-                                            cfg.dynamics, geometry)
+                                            cfg.dynamics, geometry, push)
     if cfg.method == "vae":
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:
@@ -53,7 +63,9 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     if cfg.ae_state_weight > 0:  # stage 1's state head (train/steps.py, ae_step)
         models["ae_head"] = mlp([f, cfg.hidden, targets])
     if cfg.f_encoder == "state":  # F's own encoder, trained in stage 1 on the state alone
-        models["f_enc"] = ConvStateEncoder(sizes.image_size, cfg.f_width, targets, cfg.hidden)
+        models["f_enc"] = ConvStateEncoder(sizes.image_size, cfg.f_width, targets, cfg.hidden, coords=cfg.f_coords)
+        if cfg.f_readout == "encoder":  # F reads the state with a copy of that encoder's head (use_encoder_readout)
+            models["dyn"].readout = copy.deepcopy(models["f_enc"].head).requires_grad_(False)
     if cfg.ema > 0:
         models["gen_ema"] = copy.deepcopy(models["gen"]).requires_grad_(False)
     return nn.ModuleDict(models)
@@ -101,3 +113,11 @@ def draw_latents_numpy(method: str, shape: tuple, rng: np.random.Generator, code
     if codes:
         z = np.concatenate([z, np.eye(codes)[rng.integers(0, codes, shape[:-1])]], axis=-1)
     return z.astype(np.float32)
+
+
+def use_encoder_readout(nets) -> None:
+    """f_readout = encoder: F's read-out becomes its own encoder's stage-1 head, as stage 1 left it (called
+    when stage 2 starts or resumes; the encoder does not move in stage 2, so a resume copies the same weights)."""
+    with torch.no_grad():
+        for target, source in zip(nets["dyn"].readout.parameters(), nets["f_enc"].head.parameters()):
+            target.copy_(source)

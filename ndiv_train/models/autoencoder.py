@@ -27,10 +27,11 @@ def tensor_to_images(x: torch.Tensor):
     return x.clamp(-1, 1).add(1).mul(127.5).round().to(torch.uint8).permute(0, 2, 3, 1).cpu().numpy()
 
 
-def conv_stack(image_size: int, width: int) -> tuple[nn.Sequential, int, int]:
-    """(the encoder's strided convolutions pooled to GRID x GRID, its output channels, its number of halvings)."""
+def conv_stack(image_size: int, width: int, channels: int = 3) -> tuple[nn.Sequential, int, int]:
+    """(the encoder's strided convolutions of `channels`-channel images pooled to GRID x GRID, its output
+    channels, its number of halvings)."""
     downs = max(1, int(math.log2(image_size // GRID)))
-    layers, channels = [], 3
+    layers = []
     for k in range(downs):
         out = min(width * 2**k, 64)
         layers += [nn.Conv2d(channels, out, 4, stride=2, padding=1), nn.LeakyReLU(0.2)]
@@ -75,14 +76,20 @@ class ConvStateEncoder(nn.Module):
     """The forward model's own image encoder (`f_encoder = "state"`): the autoencoder's convolutions and
     layer-normalised feature, trained in stage 1 to regress the true state through `head` (no decoder)."""
 
-    def __init__(self, image_size: int, feature_dim: int, target_width: int, hidden: int = 128, width: int = 16):
+    def __init__(self, image_size: int, feature_dim: int, target_width: int, hidden: int = 128, width: int = 16,
+                 coords: bool = False):
         super().__init__()
-        self.feature_dim = feature_dim
-        self.conv, channels, _ = conv_stack(image_size, width)
+        self.feature_dim, self.coords = feature_dim, coords
+        self.conv, channels, _ = conv_stack(image_size, width, 5 if coords else 3)
         self.fc = nn.Linear(channels * GRID * GRID, feature_dim)
         self.head = nn.Sequential(nn.Linear(feature_dim, hidden), nn.LeakyReLU(0.2), nn.Linear(hidden, target_width))
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
+        if self.coords:  # CoordConv (Liu et al. 2018): each pixel's x and y in [-1, 1] as two more channels
+            b, _, h, w = x.shape
+            y, x_ = torch.meshgrid(torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype),
+                                   torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype), indexing="ij")
+            x = torch.cat([x, x_.expand(b, 1, h, w), y.expand(b, 1, h, w)], 1)
         return F.layer_norm(self.fc(self.conv(x).flatten(1)), (self.feature_dim,))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

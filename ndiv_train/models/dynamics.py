@@ -19,6 +19,14 @@ Two forms (`dynamics` in the config):
 - `residual_action`: as `residual`, the motion predicted from the action alone (an MLP on the action;
   the feature still gives the current state and the next image's feature): a rigid object's motion in
   its own frame is a function of the action, so F need not learn to ignore 16 feature inputs.
+- `residual_chain`: as `residual`, for a chain pushed at a point (an action with one field in metres,
+  the contact's arc length from the chain's first point, and one in radians, the push's direction from
+  the chain's normal there: the rope's). 1-D convolutions along the chain, the same weights at every
+  point, predict each point's motion in the contact's frame (the read-out chain's tangent and normal at
+  the contact) from the action and where that point and its neighbours lie: arc length from the
+  contact, offset from the contact in that frame, own tangent in it. The same push then moves the
+  chain the same way relative to itself wherever on the table it lies, and each push trains the net on
+  every point of the chain, not on one 80-number output (docs/results.md has its error).
 """
 from __future__ import annotations
 
@@ -27,6 +35,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from ndiv_data.errors import NdivError
 from ndiv_train.models.generator import mlp
 
 
@@ -57,6 +66,26 @@ class StateGeometry:
 
     def linear(self) -> list[int]:
         return [i for i in range(self.dim) if i not in self.angles]
+
+
+@dataclass(frozen=True)
+class ChainPush:
+    """Where the action pushes a chain (`residual_chain`): the action dims of the contact's arc length from
+    the chain's first point (the one action field in metres) and of the push's direction (the one in radians),
+    and the action box that maps F's normalised action back to those units."""
+
+    arc: int
+    angle: int
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    @classmethod
+    def of(cls, units, low, high) -> "ChainPush | None":
+        metres = [i for i, u in enumerate(units) if u == "m"]
+        radians = [i for i, u in enumerate(units) if u == "rad"]
+        if len(metres) != 1 or len(radians) != 1:
+            return None
+        return cls(metres[0], radians[0], tuple(float(v) for v in low), tuple(float(v) for v in high))
 
 
 def readout_width(geometry: StateGeometry) -> int:
@@ -92,6 +121,59 @@ def chain_frames(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return tangent, torch.stack([-tangent[..., 1], tangent[..., 0]], -1)
 
 
+class ChainConv(nn.Module):
+    """Per-point inputs (R, P, C) of chains -> (R, P, 2): 1-D convolutions along the chain (kernel CHAIN_KERNEL,
+    three layers: each point sees 3 * (CHAIN_KERNEL - 1) neighbours), the same weights at every point."""
+
+    def __init__(self, inputs: int, width: int):
+        super().__init__()
+        pad = CHAIN_KERNEL // 2
+        layers, size = [], inputs
+        for _ in range(3):
+            layers += [nn.Conv1d(size, width, CHAIN_KERNEL, padding=pad), nn.LeakyReLU(0.2)]
+            size = width
+        self.net = nn.Sequential(*layers, nn.Conv1d(width, 2, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x.transpose(1, 2)).transpose(1, 2)
+
+
+CHAIN_KERNEL = 9
+CHAIN_WIDTH = 64  # channels of ChainConv's hidden layers
+CHAIN_INPUTS = 9  # chain_inputs' numbers per point, beside the normalised action
+CHAIN_CHUNK = 4096  # chains per pass of chain_motion without gradients
+
+
+def chain_inputs(points: torch.Tensor, arc: torch.Tensor, angle: torch.Tensor):
+    """Where each point of chains (R, P, 2) lies relative to a contact at arc length `arc` (R,) from point 0,
+    pushed in direction `angle` (R,) from the normal: (inputs (R, P, CHAIN_INPUTS), the contact's unit
+    tangent (R, 1, 2) and left normal (R, 1, 2)). The inputs are the cosine and sine of the angle, the
+    point's arc length from the contact and its offset from the contact along the tangent and the normal
+    (each in units of a quarter of the chain's length), its own arc length as a fraction of the chain's,
+    its own unit tangent in the contact's frame (2), and the contact's arc length as a fraction. Lengths
+    are those of the given chain (a read-out one need not keep its rest length); the contact is clamped
+    onto it."""
+    seg = (points[:, 1:] - points[:, :-1]).norm(dim=-1)  # (R, P - 1)
+    arcs = torch.cat([torch.zeros_like(seg[:, :1]), seg.cumsum(-1)], -1)  # (R, P)
+    total = arcs[:, -1:].clamp_min(1e-9)
+    c = torch.minimum(arc.clamp_min(0)[:, None], total)
+    i = (torch.searchsorted(arcs.contiguous(), c.contiguous()) - 1).clamp(0, points.shape[1] - 2)  # segment
+    w = ((c - arcs.gather(1, i)) / seg.gather(1, i).clamp_min(1e-9)).clamp(0, 1)[..., None]
+    p0 = points.gather(1, i[..., None].expand(-1, 1, 2))
+    p1 = points.gather(1, (i + 1)[..., None].expand(-1, 1, 2))
+    tangent = (p1 - p0) / (p1 - p0).norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    normal = torch.stack([-tangent[..., 1], tangent[..., 0]], -1)
+    scale = total[..., None] / 4
+    offset = (points - (p0 + w * (p1 - p0))) / scale
+    own, _ = chain_frames(points)
+    n = points.shape[1]
+    per_chain = [torch.cos(angle)[:, None].expand(-1, n), torch.sin(angle)[:, None].expand(-1, n),
+                 (c / total).expand(-1, n)]
+    per_point = [(arcs - c) / scale[..., 0], arcs / total, (offset * tangent).sum(-1), (offset * normal).sum(-1),
+                 (own * tangent).sum(-1), (own * normal).sum(-1)]
+    return torch.stack(per_chain + per_point, -1), tangent, normal
+
+
 def wrap(x: torch.Tensor) -> torch.Tensor:
     """Angles into [-pi, pi)."""
     return torch.remainder(x + torch.pi, 2 * torch.pi) - torch.pi
@@ -99,16 +181,26 @@ def wrap(x: torch.Tensor) -> torch.Tensor:
 
 class ForwardDynamics(nn.Module):
     def __init__(self, feature_dim: int, action_dim: int, state_dim: int, image_feature_dim: int = 0,
-                 hidden: int = 128, mode: str = "direct", geometry: StateGeometry | None = None):
+                 hidden: int = 128, mode: str = "direct", geometry: StateGeometry | None = None,
+                 push: ChainPush | None = None):
         super().__init__()
         self.state_dim, self.mode = state_dim, mode
         self.geometry = geometry or StateGeometry(state_dim)
+        if mode == "residual_chain" and (self.geometry.chain is None or push is None):
+            raise NdivError("dynamics = residual_chain needs a chain state (one metres field of >= 3 points) and an "
+                            "action with one field in metres (the contact's arc length) and one in radians")
+        self.push = push
         self.net = mlp([feature_dim + action_dim, hidden, hidden, hidden, state_dim + image_feature_dim])
         if mode != "direct":
             with torch.random.fork_rng(devices=[]):  # the nets built after F keep the initial weights they get without it
                 self.readout = mlp([feature_dim, hidden, hidden, readout_width(self.geometry)])
                 if mode == "residual_action":  # the motion of the state from the action alone
                     self.motion_net = mlp([action_dim, hidden, hidden, hidden, state_dim])
+                if mode == "residual_chain":  # each point's motion in the contact's frame (chain_inputs)
+                    self.chain_net = ChainConv(action_dim + CHAIN_INPUTS, CHAIN_WIDTH)
+            if push is not None:
+                self.register_buffer("action_low", torch.tensor(push.low, dtype=torch.float32))
+                self.register_buffer("action_high", torch.tensor(push.high, dtype=torch.float32))
             # physical state mean and std (the trainer's standardiser) and the motion's scale per dim,
             # set from the training file by set_scales and saved with the weights
             self.register_buffer("mean", torch.zeros(state_dim))
@@ -124,7 +216,7 @@ class ForwardDynamics(nn.Module):
         if pos is not None:  # one isotropic scale for the position, which is rotated
             rms = motion[:, list(pos)].pow(2).sum(-1).mean().div(2).sqrt()
             motion[:, list(pos)] = rms
-        if self.mode == "residual_local" and self.geometry.chain is not None:  # and for a chain's points
+        if self.mode in ("residual_local", "residual_chain") and self.geometry.chain is not None:  # a chain's points
             a, b = self.geometry.chain
             motion[:, a:b] = motion[:, a:b].pow(2).mean().sqrt()
         self.motion.copy_(motion.pow(2).mean(0).sqrt().clamp_min(1e-6))
@@ -155,6 +247,10 @@ class ForwardDynamics(nn.Module):
             return out[..., : self.state_dim], image_feature
         current = self.read_state(feature).detach()  # the readout learns from its own loss only
         move = (self.motion_net(action) if self.mode == "residual_action" else out[..., : self.state_dim]) * self.motion
+        if self.mode == "residual_chain":
+            a, b = self.geometry.chain
+            move = move.clone()
+            move[..., a:b] = self.chain_motion(current[..., a:b].unflatten(-1, (-1, 2)), action).flatten(-2) * self.motion[a]
         g = self.geometry
         if g.position is not None:  # the position's motion is given in the object's frame
             x, y = g.position
@@ -173,6 +269,23 @@ class ForwardDynamics(nn.Module):
             idx = list(g.angles)
             nxt[..., idx] = wrap(nxt[..., idx])
         return (nxt - self.mean) / self.std, image_feature
+
+    def chain_motion(self, points: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """(..., P, 2) motion of each point of chains (..., P, 2) pushed by normalised actions (..., A), in units
+        of the motion's RMS: chain_net on chain_inputs, turned from the contact's frame to the table's. Without
+        gradients it runs in chunks of CHAIN_CHUNK chains (an evaluation's 40,000 pushes x 40 points)."""
+        lead = action.shape[:-1]
+        points, action = points.reshape(-1, *points.shape[-2:]), action.reshape(-1, action.shape[-1])
+        phys = self.action_low + (action + 1) * 0.5 * (self.action_high - self.action_low)
+        size = len(action) if torch.is_grad_enabled() else CHAIN_CHUNK
+        parts = []
+        for k in range(0, len(action), size):
+            x, tangent, normal = chain_inputs(points[k:k + size], phys[k:k + size, self.push.arc],
+                                              phys[k:k + size, self.push.angle])
+            act = action[k:k + size, None, :].expand(-1, points.shape[-2], -1)
+            out = self.chain_net(torch.cat([act, x], -1))
+            parts.append(out[..., :1] * tangent + out[..., 1:] * normal)
+        return torch.cat(parts).reshape(*lead, *points.shape[-2:])
 
     def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """L2 between standardised next states; in the residual form angle differences are wrapped."""

@@ -46,7 +46,7 @@ class TrainedRun:
             self.info = ds.info
         self.latent_dim, self.latent_prior = self.config.latent_width, latent_prior(self.method)
         self.latent_codes = self.config.latent_codes  # the last latent_codes dims of z are a one-hot code
-        sizes = Sizes(self.info.action_dim, self.info.state_dim, self.info.image_size, self.info.state_layout)
+        sizes = Sizes.of(self.info)
         self.nets = build_models(self.config, sizes).to(device).eval()
         restore(saved, self.nets)
         self.state_norm = Standardizer(saved["state_mean"].to(device), saved["state_std"].to(device))

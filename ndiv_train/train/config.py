@@ -21,8 +21,9 @@ from ndiv_data.io.atomic import write_text_atomic
 METHODS = ("ndiv", "gan", "vae", "msgan")
 STATE_ENCODERS = ("conv", "mlp")
 LR_DECAYS = ("none", "linear")
-DYNAMICS = ("direct", "residual", "residual_local", "residual_action")
+DYNAMICS = ("direct", "residual", "residual_local", "residual_action", "residual_chain")
 F_ENCODERS = ("shared", "state")
+F_READOUTS = ("own", "encoder")
 NDIV_KERNELS = ("fused", "autograd")
 CONDITIONS = ("state", "none")
 REAL_ROWS = ("state", "pooled")
@@ -58,10 +59,19 @@ class TrainConfig:
     # the same random numbers as without them)
     f_feature_dim: int = 0  # with f_encoder = state, the width of F's own feature (0: feature_dim): a rope's 80-d
     # state reads out of 16 numbers no better than ~4 cm (docs/results.md)
+    f_coords: bool = False  # with f_encoder = state, F's encoder also sees each pixel's coordinates (CoordConv):
+    # a read-out of where things are, which plain strided convolutions learn slowly (docs/results.md)
+    f_readout: str = "own"  # where a residual F reads the current state: own: its read-out MLP, trained in stage 2 on
+    # the images whose state the file gives with a push (the training states and next states); encoder: F's own
+    # encoder's stage-1 head (f_encoder = state), trained on every image, image-only states too, and frozen after
+    f_steps: int = 0  # > 0: F (and its read-out) train in the first f_steps stage-2 steps only, then stay as they are;
+    # F draws no random numbers, so G, D and the cVAE are the same either way (0: every step)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
     # motion (in the object's frame where the state has a pose) to the current state read from the feature;
     # residual_local: residual, and a chain's points (the rope's) each move in their own tangent/normal frame;
     # residual_action: the same, the motion predicted from the action alone (a rigid object's, in its frame; models/dynamics.py)
+    # residual_chain: residual, each point of a chain pushed at a point moving by one MLP shared by the points, in the
+    # contact's frame
     lr_ae: float = 1e-3
     lr_g: float = 3e-4
     lr_d: float = 3e-4
@@ -141,6 +151,11 @@ class TrainConfig:
             raise NdivError(f"unknown state_encoder {self.state_encoder!r} (choose one of {', '.join(STATE_ENCODERS)})")
         if self.f_encoder not in F_ENCODERS:
             raise NdivError(f"unknown f_encoder {self.f_encoder!r} (choose one of {', '.join(F_ENCODERS)})")
+        if self.f_readout not in F_READOUTS:
+            raise NdivError(f"unknown f_readout {self.f_readout!r} (choose one of {', '.join(F_READOUTS)})")
+        if self.f_readout == "encoder" and (self.f_encoder != "state" or self.dynamics == "direct"):
+            raise NdivError("f_readout = encoder reads the state with F's own encoder: it needs f_encoder = state "
+                            "and a residual dynamics")
         if self.f_encoder == "state" and self.state_encoder != "conv":
             raise NdivError("f_encoder = state is an image encoder: it needs state_encoder = conv")
         if self.dynamics not in DYNAMICS:
@@ -170,7 +185,7 @@ class TrainConfig:
             if getattr(self, name) <= 0:
                 raise NdivError(f"config field {name} must be positive, got {getattr(self, name)}")
         for name in ("ae_steps", "steps", "seed", "latent_codes", "ndiv_lambda", "ms_lambda", "kl_weight", "real_noise",
-                     "ae_state_weight", "cond_noise", "f_encoder_steps", "f_feature_dim"):
+                     "ae_state_weight", "cond_noise", "f_encoder_steps", "f_feature_dim", "f_steps"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
         if self.samples_per_state < 2:

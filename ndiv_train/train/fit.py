@@ -17,7 +17,7 @@ from ndiv_data.errors import NdivError
 from ndiv_train.train import distributed as ddp
 from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
 from ndiv_train.train.data import TrainingData
-from ndiv_train.models import Sizes, build_models, update_ema
+from ndiv_train.models import Sizes, build_models, update_ema, use_encoder_readout
 from ndiv_train.train.runlog import RunLog, format_losses, progress_bar
 from ndiv_train.train.runs import RunPlan, run_folder, write_run_files
 from ndiv_train.train.steps import (ae_step, cache_features, draw_batches, dynamics_step, f_encoder_step, gan_step, unwrap,
@@ -101,7 +101,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
     if ctx.device == "cpu":
         torch.set_num_threads(cfg.cpu_threads)  # measured: 1 thread is 2-20x faster here (docs/training.md)
     data = TrainingData(plan.data_path, ctx.device, plan.info)
-    sizes = Sizes(data.info.action_dim, data.info.state_dim, data.info.image_size, data.info.state_layout)
+    sizes = Sizes.of(data.info)
     nets = build_models(cfg, sizes).to(ctx.device)
     if cfg.dynamics != "direct":
         nets["dyn"].set_scales(data.state_norm.mean, data.state_norm.std, data.states_state[data.state_index],
@@ -129,12 +129,15 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
             else:
                 if feats is None:  # stage boundary, or a resume inside stage 2: same encoder, same features
                     feats = cache_features(cfg, data, unwrap(nets["ae"]), unwrap(nets["f_enc"]) if "f_enc" in nets else None)
+                    if cfg.f_readout == "encoder":
+                        use_encoder_readout(nets)
                 stage = cfg.method
                 set_lr(cfg, opts, cfg.lr_factor(step))
                 batches = draw_batches(cfg, data, feats, gen)
-                f_update = side.submit(dynamics_step, cfg, data, feats, trained, opts, batches[-1].rows)
+                f_on = not cfg.f_steps or step < cfg.stage1_steps + cfg.f_steps  # F's own length (f_steps)
+                f_update = side.submit(dynamics_step, cfg, data, feats, trained, opts, batches[-1].rows) if f_on else None
                 out = (vae_step if cfg.method == "vae" else gan_step)(cfg, trained, opts, batches)
-                out |= f_update.result()
+                out |= f_update.result() if f_on else {}
                 if "gen_ema" in nets:
                     update_ema(nets["gen_ema"], nets["gen"], cfg.ema_decay(step))
             losses = {k: float(v) for k, v in out.items()}

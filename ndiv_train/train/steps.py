@@ -173,7 +173,9 @@ def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
     pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows])
     target = data.state_norm.forward(data.next_state[rows])
     if cfg.dynamics != "direct":  # the motion, and the readout of the current state from every known image
-        loss = unwrap(nets["dyn"]).loss(pred_state, target) + readout_loss(cfg, data, feats, unwrap(nets["dyn"]), rows)
+        loss = unwrap(nets["dyn"]).loss(pred_state, target)
+        if cfg.f_readout == "own":  # (the encoder's head, f_readout = encoder, stays as stage 1 left it)
+            loss = loss + readout_loss(cfg, data, feats, unwrap(nets["dyn"]), rows)
     else:
         loss = losses.l2_loss(pred_state, target)
     if pred_image_feature.shape[-1]:
