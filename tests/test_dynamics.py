@@ -164,10 +164,11 @@ def test_the_chain_inputs_place_the_contact_by_arc_length():
     line = torch.tensor([[[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0]]])  # 0.3 m along x
     x, tangent, normal = chain_inputs(line, torch.tensor([0.15]), torch.tensor([0.5]))
     assert x.shape == (1, 4, CHAIN_INPUTS)
-    assert torch.allclose(tangent, torch.tensor([[[1.0, 0.0]]])) and torch.allclose(normal, torch.tensor([[[0.0, 1.0]]]))
+    assert torch.allclose(tangent, torch.tensor([[[1.0, 0.0]]]))
+    assert torch.allclose(normal, torch.tensor([[[0.0, 1.0]]]))
     quarter = 0.075  # lengths are in quarters of the chain's 0.3 m
-    expected = torch.tensor([[math.cos(0.5), math.sin(0.5), 0.5, (a - 0.15) / quarter, a / 0.3, (a - 0.15) / quarter, 0.0,
-                              1.0, 0.0] for a in (0.0, 0.1, 0.2, 0.3)])
+    expected = torch.tensor([[math.cos(0.5), math.sin(0.5), 0.5, (a - 0.15) / quarter, a / 0.3, (a - 0.15) / quarter,
+                              0.0, 1.0, 0.0] for a in (0.0, 0.1, 0.2, 0.3)])
     assert torch.allclose(x[0], expected, atol=1e-6)
     beyond, _, _ = chain_inputs(line, torch.tensor([0.5]), torch.tensor([0.0]))  # a contact past the end: clamped
     assert torch.allclose(beyond[0, :, 2], torch.ones(4)) and torch.allclose(beyond[0, -1, 3], torch.tensor(0.0))

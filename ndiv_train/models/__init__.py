@@ -38,7 +38,9 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     torch.manual_seed(cfg.seed)
     f = cfg.feature_dim
     geometry = StateGeometry.of(sizes.state_layout, sizes.state_dim)
-    push = ChainPush.of(sizes.action_units, sizes.action_low, sizes.action_high) if cfg.dynamics == "residual_chain" else None
+    push = None
+    if cfg.dynamics == "residual_chain":
+        push = ChainPush.of(sizes.action_units, sizes.action_low, sizes.action_high)
     if cfg.state_encoder == "conv":
         ae = ConvAutoencoder(sizes.image_size, f)
     else:

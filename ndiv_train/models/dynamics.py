@@ -250,7 +250,8 @@ class ForwardDynamics(nn.Module):
         if self.mode == "residual_chain":
             a, b = self.geometry.chain
             move = move.clone()
-            move[..., a:b] = self.chain_motion(current[..., a:b].unflatten(-1, (-1, 2)), action).flatten(-2) * self.motion[a]
+            chain = self.chain_motion(current[..., a:b].unflatten(-1, (-1, 2)), action)
+            move[..., a:b] = chain.flatten(-2) * self.motion[a]
         g = self.geometry
         if g.position is not None:  # the position's motion is given in the object's frame
             x, y = g.position

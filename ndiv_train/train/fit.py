@@ -135,7 +135,8 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
                 set_lr(cfg, opts, cfg.lr_factor(step))
                 batches = draw_batches(cfg, data, feats, gen)
                 f_on = not cfg.f_steps or step < cfg.stage1_steps + cfg.f_steps  # F's own length (f_steps)
-                f_update = side.submit(dynamics_step, cfg, data, feats, trained, opts, batches[-1].rows) if f_on else None
+                f_update = (side.submit(dynamics_step, cfg, data, feats, trained, opts, batches[-1].rows)
+                            if f_on else None)
                 out = (vae_step if cfg.method == "vae" else gan_step)(cfg, trained, opts, batches)
                 out |= f_update.result() if f_on else {}
                 if "gen_ema" in nets:
