@@ -65,7 +65,7 @@ def main(argv=None) -> int:
         loss.backward()
         opt.step()
         if step % args.every == 0 or step == args.steps:
-            point = {"step": step, "loss": float(loss), "held_out": error(held_images, held_states),
+            point = {"step": step, "loss": loss.item(), "held_out": error(held_images, held_states),
                      "train": error(images[:32], states[:32]), "seconds": round(time.perf_counter() - t0, 1)}
             curve.append(point)
             fmt = lambda e: ", ".join(f"{k} {v:.2f}" for k, v in e.items() if v is not None)
