@@ -123,7 +123,8 @@ def chain_frames(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 class ChainConv(nn.Module):
     """Per-point inputs (R, P, C) of chains -> (R, P, 2): 1-D convolutions along the chain (kernel CHAIN_KERNEL,
-    three layers: each point sees 3 * (CHAIN_KERNEL - 1) neighbours), the same weights at every point."""
+    three layers: each point sees 3 * (CHAIN_KERNEL // 2) neighbours on each side, 12 at kernel 9), the same
+    weights at every point; zero padding past the chain's ends."""
 
     def __init__(self, inputs: int, width: int):
         super().__init__()
@@ -147,12 +148,12 @@ CHAIN_CHUNK = 4096  # chains per pass of chain_motion without gradients
 def chain_inputs(points: torch.Tensor, arc: torch.Tensor, angle: torch.Tensor):
     """Where each point of chains (R, P, 2) lies relative to a contact at arc length `arc` (R,) from point 0,
     pushed in direction `angle` (R,) from the normal: (inputs (R, P, CHAIN_INPUTS), the contact's unit
-    tangent (R, 1, 2) and left normal (R, 1, 2)). The inputs are the cosine and sine of the angle, the
-    point's arc length from the contact and its offset from the contact along the tangent and the normal
-    (each in units of a quarter of the chain's length), its own arc length as a fraction of the chain's,
-    its own unit tangent in the contact's frame (2), and the contact's arc length as a fraction. Lengths
-    are those of the given chain (a read-out one need not keep its rest length); the contact is clamped
-    onto it."""
+    tangent (R, 1, 2) and left normal (R, 1, 2)). The inputs, in order: the cosine and sine of the angle and
+    the contact's arc length as a fraction of the chain's; then per point its arc length from the contact,
+    its own arc length as a fraction, its offset from the contact along the tangent and the normal, and
+    its own unit tangent in the contact's frame (2). Lengths are in units of a quarter of the chain's
+    length, which is the given chain's (a read-out one need not keep its rest length); the contact is
+    clamped onto it."""
     seg = (points[:, 1:] - points[:, :-1]).norm(dim=-1)  # (R, P - 1)
     arcs = torch.cat([torch.zeros_like(seg[:, :1]), seg.cumsum(-1)], -1)  # (R, P)
     total = arcs[:, -1:].clamp_min(1e-9)
