@@ -70,8 +70,8 @@ class TrainConfig:
     # motion (in the object's frame where the state has a pose) to the current state read from the feature;
     # residual_local: residual, and a chain's points (the rope's) each move in their own tangent/normal frame;
     # residual_action: the same, the motion predicted from the action alone (a rigid object's, in its frame; models/dynamics.py)
-    # residual_chain: residual, each point of a chain pushed at a point moving by one MLP shared by the points, in the
-    # contact's frame
+    # residual_chain: residual, each point of a chain pushed at a point moving as 1-D convolutions along the chain
+    # (the same weights at every point) predict it, in the contact's frame
     lr_ae: float = 1e-3
     lr_g: float = 3e-4
     lr_d: float = 3e-4
