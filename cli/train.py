@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
+import numpy as np
 import typer
 
 from ndiv_cli.common import console, new_app, run
@@ -115,6 +116,111 @@ def report_command(
 
     for path in write_report(evals, out, figures=figures):
         console.print(f"wrote {path}")
+
+
+def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row, goal_field, goal_point,
+               tol_cm, tol_deg, m, k, seed, separation, device):
+    from ndiv_cli import plan
+    from ndiv_train.plan import propose
+    from ndiv_train.sample import load_run
+
+    run = load_run(run_dir, device=device)
+    inp = plan.state_input(run, data, state, state_vector, image)
+    target = plan.goal_of(run, goal, goal_data, goal_row, goal_field, goal_point, tol_cm, tol_deg)
+    state_vec = inp.state if inp.state is not None else np.zeros(run.info.state_dim, np.float32)
+    return run, inp, target, propose(run, state_vec, inp.image, target, m=m, k=k, rng=seed, separation=separation)
+
+
+RUN_OPT = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`.")
+DATA_OPT = typer.Option(None, help="File whose states table --state reads (default: the run's training file).")
+STATE_OPT = typer.Option(None, "--state", help="The state: a row of --data's states table.")
+VECTOR_OPT = typer.Option(None, "--state-vector", help="The state as numbers (comma-separated or a .npy).")
+IMAGE_OPT = typer.Option(None, "--image", help="The state as a PNG image alone (no --verify).")
+GOAL_OPT = typer.Option(None, "--goal", help="The goal next state as numbers (with --goal-point: its x,y alone).")
+GOAL_DATA_OPT = typer.Option(None, "--goal-data", help="File whose next_state --goal-row reads (default: the run's).")
+GOAL_ROW_OPT = typer.Option(None, "--goal-row", help="The goal: the next state of this row of --goal-data.")
+FIELD_OPT = typer.Option([], "--goal-field", help="A state field that counts (repeatable; default: all).")
+POINT_OPT = typer.Option(None, "--goal-point", help="One point of the point fields that counts (rope: 0-39).")
+TOL_CM_OPT = typer.Option(None, "--tol-cm", help="Position tolerance, cm (default: specs/evaluation.md, 5).")
+TOL_DEG_OPT = typer.Option(None, "--tol-deg", help="Angle tolerance, degrees (default: specs/evaluation.md, 5).")
+
+
+@app.command("propose")
+def propose_command(
+    run_dir: Path = RUN_OPT, data: Optional[Path] = DATA_OPT, state: Optional[int] = STATE_OPT,
+    state_vector: Optional[str] = VECTOR_OPT, image: Optional[Path] = IMAGE_OPT, goal: Optional[str] = GOAL_OPT,
+    goal_data: Optional[Path] = GOAL_DATA_OPT, goal_row: Optional[int] = GOAL_ROW_OPT,
+    goal_field: List[str] = FIELD_OPT, goal_point: Optional[int] = POINT_OPT,
+    tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
+    m: int = typer.Option(1000, "-m", "--candidates", help="Actions G samples (the budget M)."),
+    k: int = typer.Option(5, "-k", "--top", help="Proposals to return."),
+    separation: float = typer.Option(0.1, help="Least distance between two proposals (normalised action box)."),
+    seed: int = typer.Option(0, help="Seed of the latents."),
+    verify: bool = typer.Option(False, "--verify", help="Run the proposals through the task's simulator."),
+    out: Optional[Path] = typer.Option(None, help="JSON file to write (default: standard output)."),
+    png: Optional[Path] = typer.Option(None, help="PNG of the state with the proposals and their outcomes."),
+    device: str = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify)."),
+) -> None:
+    """Which actions, here, would get me there: the k best of M sampled actions by F's predicted distance
+    to the goal, k different ways (docs/planning.md). --verify simulates them and says which were valid
+    and reached the goal."""
+    from ndiv_cli import plan
+    from ndiv_data import outcomes
+    from ndiv_train.plan.answer import proposal_answer
+
+    run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
+                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, device)
+    checked = outcomes.verify(inp, props.actions, device) if verify else None
+    answer = proposal_answer(run, target, props, inp.source, checked)
+    picture = lambda: outcomes.proposal_picture(  # noqa: E731
+        inp, props.actions, props.predicted, target.target, target.part(run.info.state_layout),
+        None if checked is None else checked["next_states"])
+    for line in plan.write_outputs(answer, out, png, picture):
+        console.print(line)
+    if checked is not None:
+        v = answer["verified"]
+        console.print(f"verified: {v['valid']} of {v['of']} valid, {v['at_goal']} at the goal")
+
+
+@app.command("interpolate")
+def interpolate_command(
+    run_dir: Path = RUN_OPT, data: Optional[Path] = DATA_OPT, state: Optional[int] = STATE_OPT,
+    state_vector: Optional[str] = VECTOR_OPT, image: Optional[Path] = IMAGE_OPT, goal: Optional[str] = GOAL_OPT,
+    goal_data: Optional[Path] = GOAL_DATA_OPT, goal_row: Optional[int] = GOAL_ROW_OPT,
+    goal_field: List[str] = FIELD_OPT, goal_point: Optional[int] = POINT_OPT,
+    tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
+    m: int = typer.Option(1000, "-m", "--candidates", help="Actions G samples (the budget M)."),
+    k: int = typer.Option(5, "-k", "--top", help="Proposals to draw the two ends from."),
+    separation: float = typer.Option(0.1, help="Least distance between two proposals (normalised action box)."),
+    seed: int = typer.Option(0, help="Seed of the latents."),
+    from_: int = typer.Option(1, "--from", help="The path's start: proposal rank (1 = best)."),
+    to: int = typer.Option(2, "--to", help="The path's end: proposal rank."),
+    steps: int = typer.Option(9, help="Points on the path, both ends included."),
+    verify: bool = typer.Option(False, "--verify", help="Run the path's actions through the simulator."),
+    out: Optional[Path] = typer.Option(None, help="JSON file to write (default: standard output)."),
+    png: Optional[Path] = typer.Option(None, help="PNG of the state with the path's actions and outcomes."),
+    device: str = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify)."),
+) -> None:
+    """Safe interpolation: the actions G decodes along the latent path between two proposals of
+    `propose` (same options), with D's predicted validity and, with --verify, the true one."""
+    from ndiv_cli import plan
+    from ndiv_data import outcomes
+    from ndiv_train.plan import interpolate
+    from ndiv_train.plan.answer import interpolation_answer
+
+    run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
+                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, device)
+    state_vec = inp.state if inp.state is not None else np.zeros(run.info.state_dim, np.float32)
+    path = interpolate(run, state_vec, inp.image, props, from_ - 1, to - 1, steps)
+    checked = outcomes.verify(inp, path["actions"], device) if verify else None
+    answer = interpolation_answer(run, path, checked)
+    picture = lambda: outcomes.proposal_picture(  # noqa: E731
+        inp, path["actions"], path["predicted"], target.target, target.part(run.info.state_layout),
+        None if checked is None else checked["next_states"])
+    for line in plan.write_outputs(answer, out, png, picture):
+        console.print(line)
+    if checked is not None:
+        console.print(f"verified: {answer['verified']['valid']} of {steps} points valid")
 
 
 def main() -> None:

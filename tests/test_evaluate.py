@@ -126,7 +126,8 @@ def test_evaluation_modules_never_import_warp():
 
     code = ("import sys; import ndiv_train.evaluation.metrics, ndiv_train.evaluation.references, "
             "ndiv_train.evaluation.truth, ndiv_train.evaluation.scoring, ndiv_train.evaluation.evaluate, "
-            "ndiv_train.evaluation.method_rows, ndiv_train.evaluation.report, ndiv_train.evaluation.figures; "
+            "ndiv_train.evaluation.method_rows, ndiv_train.evaluation.report, ndiv_train.evaluation.figures, "
+            "ndiv_train.evaluation.planning, ndiv_train.plan, ndiv_train.plan.answer; "
             "sys.exit('warp' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 

@@ -18,17 +18,24 @@ def _fields(layout: dict, units: str) -> list[slice]:
     return [slice(f["start"], f["stop"]) for f in layout["fields"] if f["units"] == units]
 
 
-def physical_error(layout: dict, predicted: np.ndarray, actual: np.ndarray) -> dict:
-    """{pos_cm, angle_deg}: mean point distance (cm) over the metre fields and mean |wrapped angle
-    difference| (degrees) over the radian fields; None where the layout has no such field."""
+def row_errors(layout: dict, predicted: np.ndarray, actual: np.ndarray) -> dict:
+    """{pos_cm, angle_deg}, one value per row (N,): the mean point distance (cm) over the metre fields
+    and the mean |wrapped angle difference| (degrees) over the radian fields; None where the layout has
+    no such field."""
     p, a = np.asarray(predicted, np.float64), np.asarray(actual, np.float64)
     if p.shape != a.shape:
         raise ValueError(f"predicted {p.shape} and actual {a.shape} next states differ in shape")
     points = [(p[:, s] - a[:, s]).reshape(len(p), -1, 2) for s in _fields(layout, "m") if (s.stop - s.start) % 2 == 0]
     angles = [np.angle(np.exp(1j * (p[:, s] - a[:, s]))) for s in _fields(layout, "rad")]
-    pos = float(np.mean(np.concatenate([np.linalg.norm(d, axis=-1) for d in points], axis=1))) * 100.0 if points else None
-    ang = float(np.degrees(np.mean(np.abs(np.concatenate(angles, axis=1))))) if angles else None
+    pos = np.concatenate([np.linalg.norm(d, axis=-1) for d in points], axis=1).mean(1) * 100.0 if points else None
+    ang = np.degrees(np.abs(np.concatenate(angles, axis=1)).mean(1)) if angles else None
     return {POSITION_KEY: pos, ANGLE_KEY: ang}
+
+
+def physical_error(layout: dict, predicted: np.ndarray, actual: np.ndarray) -> dict:
+    """{pos_cm, angle_deg}: row_errors averaged over the rows."""
+    rows = row_errors(layout, predicted, actual)
+    return {k: None if v is None else float(np.mean(v)) for k, v in rows.items()}
 
 
 def forward_scores(layout: dict, current: np.ndarray, simulated: np.ndarray, predicted: np.ndarray | None) -> dict:

@@ -80,9 +80,10 @@ class TrainedRun:
         return self.config.cond_noise if noisy else 0.0
 
     @torch.no_grad()
-    def sample_actions(self, states, images, n: int, z=None, rng=None) -> np.ndarray:
+    def sample_actions(self, states, images, n: int, z=None, rng=None, eps=None) -> np.ndarray:
         """(M, n, A) normalised actions, clipped to [-1, 1]; z (M, n, latent_dim) given or drawn with `rng`.
-        A run with sample_cond_noise also draws each sample's conditioning noise from `rng`, after z."""
+        A run with sample_cond_noise also draws each sample's conditioning noise from `rng`, after z,
+        unless `eps` (M, n, feature_dim) gives it (the noise is sampling_noise * eps)."""
         rng = np.random.default_rng(rng)  # a Generator passes through unchanged
         feature = self.conditioning(states, images)
         z = self.draw_latents(len(feature), n, rng) if z is None else np.asarray(z, np.float32)
@@ -92,10 +93,23 @@ class TrainedRun:
             zi = torch.as_tensor(z[:, i:i + CHUNK], device=self.device)
             cond = feature
             if self.sampling_noise > 0:  # (M, k, F): a draw per sample, as training draws one per row
-                eps = rng.standard_normal((*zi.shape[:2], feature.shape[-1])).astype(np.float32)
-                cond = feature[:, None, :] + self.sampling_noise * torch.as_tensor(eps, device=self.device)
+                e = (rng.standard_normal((*zi.shape[:2], feature.shape[-1])) if eps is None
+                     else np.asarray(eps)[:, i:i + CHUNK]).astype(np.float32)
+                cond = feature[:, None, :] + self.sampling_noise * torch.as_tensor(e, device=self.device)
             out.append(gen(cond, zi).clamp(-1, 1).cpu().numpy())
         return np.concatenate(out, axis=1)
+
+    @torch.no_grad()
+    def plausibility(self, states, images, actions) -> np.ndarray | None:
+        """(M, n) D's scores of normalised actions (M, n, A) at these states, on the clean feature (hinge
+        loss: real actions were pushed to >= 1, generated ones to <= -1); None for a run without D."""
+        if "disc" not in self.nets:
+            return None
+        feature = self.conditioning(states, images)
+        actions = np.asarray(actions, np.float32)
+        parts = [self.nets["disc"](torch.as_tensor(actions[:, i:i + CHUNK], device=self.device), feature).cpu().numpy()
+                 for i in range(0, actions.shape[1], CHUNK)]
+        return np.concatenate(parts, axis=1)
 
     @torch.no_grad()
     def _dynamics(self, states, images, actions):

@@ -1,0 +1,160 @@
+"""Action proposals for a goal: which actions, here, would get me there? (docs/planning.md)
+
+    from ndiv_train.sample import load_run
+    from ndiv_train.plan import Goal, propose
+    run = load_run("runs/roller-ndiv-s0")
+    states, images, _ = run.load_states("data/roller/dense.h5", [0])
+    best = propose(run, states[0], images[0], Goal(target, fields=("position",)), m=1000, k=5)
+    best.actions          # (k, A) physical units, best first; best.predicted: F's next states
+
+G draws m candidate actions at the state, F predicts each one's next state, and the candidates are
+ranked by their predicted distance to the goal (goals.py: distance / tolerance). Where the run has a
+discriminator the ranking also weighs plausibility: the key is ratio - weight * (D's score, standardised
+over the candidates), so of two candidates predicted equally near the goal the one D finds more like the
+training actions comes first.
+The k proposals are picked greedily down the ranking, each at least `separation` (normalised action
+box [-1, 1]) from those already picked, so they are k different ways to the goal rather than k copies
+of one; when fewer than k candidates are that far apart, the nearest-ranked others fill the list.
+Everything here is the trainer's: it runs without Warp. Checking proposals in the simulator is
+`ndiv-train propose --verify` (the command composes this with ndiv_data's simulators).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ndiv_data.errors import NdivError
+from ndiv_train.plan.goals import Goal, goal_distance
+
+SEPARATION = 0.1  # the default least distance between two proposals, normalised action box
+WEIGHT = 0.0  # the default weight of D's standardised score against the distance ratio
+
+
+@dataclass
+class Candidates:
+    """m candidate actions at one state, with what the run predicts of them."""
+
+    normalized: np.ndarray  # (m, A) in [-1, 1]
+    predicted: np.ndarray  # (m, S) F's next states, physical units
+    plausibility: np.ndarray | None  # (m,) D's scores (None: the run has no D)
+    z: np.ndarray | None = None  # (m, latent) the latents G decoded (None: actions given, not drawn)
+    eps: np.ndarray | None = None  # (m, feature) the conditioning noise G read (None: none)
+
+    def __len__(self) -> int:
+        return len(self.normalized)
+
+    def head(self, m: int) -> "Candidates":
+        """The first m candidates (a smaller budget of the same draw)."""
+        cut = lambda x: None if x is None else x[:m]  # noqa: E731
+        return Candidates(self.normalized[:m], self.predicted[:m], cut(self.plausibility), cut(self.z), cut(self.eps))
+
+
+def _one(state, image) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(state, np.float32)[None], np.asarray(image, np.uint8)[None]
+
+
+def draw_candidates(run, state, image, m: int, rng=0) -> Candidates:
+    """m actions sampled from the run's G at one state (z, then the conditioning noise, from `rng`)."""
+    if m < 1:
+        raise NdivError(f"the candidate budget must be at least 1, got {m}")
+    rng = np.random.default_rng(rng)
+    states, images = _one(state, image)
+    z = run.draw_latents(1, m, rng)
+    eps = None
+    if run.sampling_noise > 0:
+        width = run.conditioning(states, images).shape[-1]
+        eps = rng.standard_normal((1, m, width)).astype(np.float32)
+    normalized = run.sample_actions(states, images, m, z=z, eps=eps)
+    cands = score_actions(run, state, image, normalized[0])
+    cands.z, cands.eps = z[0], None if eps is None else eps[0]
+    return cands
+
+
+def score_actions(run, state, image, normalized) -> Candidates:
+    """Candidates from given normalised actions (m, A): the training actions, uniform ones, any."""
+    states, images = _one(state, image)
+    normalized = np.asarray(normalized, np.float32).reshape(1, -1, run.info.action_dim)
+    predicted = run.predict_next_state(states, images, normalized)[0]
+    plaus = run.plausibility(states, images, normalized)
+    return Candidates(normalized[0], predicted, None if plaus is None else plaus[0])
+
+
+def rank_key(ratio: np.ndarray, plausibility: np.ndarray | None = None, weight: float = WEIGHT) -> np.ndarray:
+    """What the candidates are ranked by (ascending): ratio - weight * standardised plausibility."""
+    if plausibility is None or weight == 0 or len(ratio) < 2:
+        return np.asarray(ratio, np.float64)
+    p = np.asarray(plausibility, np.float64)
+    return ratio - weight * (p - p.mean()) / max(float(p.std()), 1e-12)
+
+
+def pick(ratio: np.ndarray, normalized: np.ndarray, k: int, separation: float = SEPARATION,
+         plausibility: np.ndarray | None = None, weight: float = WEIGHT) -> np.ndarray:
+    """Indices of the k proposals: the candidates ranked by rank_key, picked greedily at least
+    `separation` apart, the nearest-ranked others filling the list when fewer are that far apart."""
+    if k < 1:
+        raise NdivError(f"k must be at least 1, got {k}")
+    if weight < 0:
+        raise NdivError(f"the plausibility weight must be >= 0, got {weight}")
+    order = np.argsort(rank_key(ratio, plausibility, weight), kind="stable")
+    chosen: list[int] = []
+    for i in order:
+        if len(chosen) == k:
+            break
+        if not chosen or np.min(np.linalg.norm(normalized[chosen] - normalized[i], axis=1)) >= separation:
+            chosen.append(int(i))
+    rest = [int(i) for i in order if int(i) not in set(chosen)]
+    return np.array(chosen + rest[: k - len(chosen)], np.int64)
+
+
+@dataclass
+class Proposals:
+    """The k proposals for a goal, best first."""
+
+    normalized: np.ndarray  # (k, A)
+    actions: np.ndarray  # (k, A) physical units
+    predicted: np.ndarray  # (k, S) F's next states, physical units
+    distance: dict  # {pos_cm, angle_deg, ratio}: (k,) each, predicted distance to the goal
+    plausibility: np.ndarray | None  # (k,) D's scores
+    z: np.ndarray | None  # (k, latent) the latents (None for given actions)
+    eps: np.ndarray | None  # (k, feature) the conditioning noise
+    candidates: int  # m
+
+
+def propose_from(run, cands: Candidates, goal: Goal, k: int = 5, separation: float = SEPARATION,
+                 weight: float = WEIGHT) -> Proposals:
+    """The k proposals among given candidates."""
+    layout = run.info.state_layout
+    dist = goal_distance(layout, run.info.task, goal.check(layout), cands.predicted)
+    idx = pick(dist["ratio"], cands.normalized, k, separation, cands.plausibility, weight)
+    take = lambda x: None if x is None else x[idx]  # noqa: E731
+    return Proposals(cands.normalized[idx], run.denormalize(cands.normalized[idx]), cands.predicted[idx],
+                     {key: v[idx] for key, v in dist.items()}, take(cands.plausibility), take(cands.z),
+                     take(cands.eps), len(cands))
+
+
+def propose(run, state, image, goal: Goal, m: int = 1000, k: int = 5, rng=0, separation: float = SEPARATION,
+            weight: float = WEIGHT) -> Proposals:
+    """The k best diverse of m actions G samples at the state, by F's predicted distance to the goal."""
+    return propose_from(run, draw_candidates(run, state, image, m, rng), goal, k, separation, weight)
+
+
+def interpolate(run, state, image, a: Proposals, i: int, j: int, steps: int = 9) -> dict:
+    """The actions G decodes along the straight latent path from proposal i to proposal j of `a`
+    (the conditioning noise interpolated with it), `steps` points with both ends: {t, normalized,
+    actions, predicted, plausibility}. The ends decode to the two proposals themselves."""
+    if a.z is None:
+        raise NdivError("these proposals were given actions, not drawn from G: they have no latent path")
+    if steps < 2:
+        raise NdivError(f"an interpolation needs at least 2 steps, got {steps}")
+    for name, p in (("from", i), ("to", j)):
+        if not 0 <= p < len(a.z):
+            raise NdivError(f"proposal {p} ({name}) is out of range: there are {len(a.z)}")
+    t = np.linspace(0.0, 1.0, steps)[:, None]
+    z = ((1 - t) * a.z[i] + t * a.z[j]).astype(np.float32)[None]
+    eps = None if a.eps is None else ((1 - t) * a.eps[i] + t * a.eps[j]).astype(np.float32)[None]
+    states, images = _one(state, image)
+    normalized = run.sample_actions(states, images, steps, z=z, eps=eps)[0]
+    scored = score_actions(run, state, image, normalized)
+    return {"t": t[:, 0], "normalized": normalized, "actions": run.denormalize(normalized),
+            "predicted": scored.predicted, "plausibility": scored.plausibility}

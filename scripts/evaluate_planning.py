@@ -1,0 +1,87 @@
+"""The planning evaluation (specs/evaluation.md, section 5) of trained runs on a dense file's states.
+
+    python scripts/evaluate_planning.py --dense runs/reproduce/data/roller/dense.h5 \\
+        --runs runs/reproduce/runs/roller-*-s? --out runs/reproduce/report/planning-roller.json
+
+A script, like resimulate.py, because it simulates and ndiv_train never imports Warp: the loop is
+ndiv_train/evaluation/planning.py, the simulator ndiv_data's. Rows are named by each run's method
+(seeds pooled); `random` and `replay` are ranked by the F of the --reference method's runs (ndiv).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ndiv_data.errors import NdivError
+from ndiv_data.io.atomic import write_text_atomic
+
+SHOWN = ("success@1", "success@k", "valid@1")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dense", type=Path, required=True, help="dense.h5: the test states and the goals")
+    parser.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders (any methods and seeds)")
+    parser.add_argument("--sparse", type=Path, help="sparse file of the replay row (default: the runs' training file)")
+    parser.add_argument("--reference", default="ndiv", help="the method whose F ranks random and replay")
+    parser.add_argument("--out", type=Path, required=True, help="the JSON file to write")
+    parser.add_argument("--goals", type=int, default=20, help="goals per state")
+    parser.add_argument("--budgets", default="10,100,1000,10000", help="candidate budgets M")
+    parser.add_argument("--k", type=int, default=5, help="proposals per goal")
+    parser.add_argument("--states", type=int, help="test states to use (default: all)")
+    parser.add_argument("--weight", type=float, default=0.0, help="weight of D's standardised score in the ranking")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="torch and Warp device")
+    args = parser.parse_args(argv)
+    try:
+        from ndiv_data.tasks import get_task
+        from ndiv_train.evaluation.planning import evaluate_planning
+        from ndiv_train.evaluation.references import load_train
+        from ndiv_train.evaluation.truth import load_truth
+        from ndiv_train.sample import load_run
+
+        truth = load_truth(args.dense, max_states=args.states)
+        runs: dict = {}
+        for path in sorted(args.runs):
+            run = load_run(path, device=args.device)
+            runs.setdefault(run.method, []).append(run)
+        if args.reference not in runs:
+            raise NdivError(f"no {args.reference} run among --runs: random and replay are ranked by its F")
+        sparse = args.sparse or runs[args.reference][0].data_path
+        train = load_train(sparse, truth)
+        task = get_task(truth.task, **truth.sim_params)
+
+        def simulate(state, actions):
+            return task.simulate(np.repeat(state[None], len(actions), axis=0).astype(np.float32),
+                                 np.asarray(actions, np.float32), args.device)
+
+        def outcome_valid(state, actions, next_states):
+            starts = np.repeat(state[None], len(actions), axis=0).astype(np.float32)
+            return task.outcome_valid(starts, np.asarray(actions, np.float32), np.asarray(next_states, np.float32))
+
+        budgets = tuple(int(b) for b in args.budgets.split(","))
+        t0 = time.time()
+        result = evaluate_planning(truth, runs, runs[args.reference], train.actions, simulate, outcome_valid,
+                                   goals=args.goals, budgets=budgets, k=args.k, seed=args.seed,
+                                   weight=args.weight)
+        result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
+                   "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}
+        write_text_atomic(args.out, json.dumps(result, indent=1, sort_keys=True))
+        for name, seeds in result["rows"].items():
+            cells = [f"M={m}: " + "/".join(f"{np.mean([s[m][key] for s in seeds]):.3f}" for key in SHOWN)
+                     for m in seeds[0]]
+            print(f"{name:8s} " + "  ".join(cells))
+        print(f"wrote {args.out} ({time.time() - t0:.1f} s)")
+    except NdivError as exc:
+        print(f"evaluate_planning: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

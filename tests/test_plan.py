@@ -1,0 +1,222 @@
+"""Action proposals (ndiv_train/plan), their verification (ndiv_data/outcomes.py), `ndiv-train propose`
+and `interpolate`, and the planning evaluation (ndiv_train/evaluation/planning.py)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ndiv_cli.common import run as run_cli
+from ndiv_cli.train import app
+from ndiv_data.errors import NdivError
+from ndiv_train.plan import Goal, goal_distance, interpolate, pick, propose
+from ndiv_train.plan.propose import rank_key
+
+ROLLER = {"dim": 3, "fields": [{"name": "position", "units": "m", "start": 0, "stop": 2},
+                               {"name": "heading", "units": "rad", "start": 2, "stop": 3}]}
+CHAIN = {"dim": 8, "fields": [{"name": "positions", "units": "m", "start": 0, "stop": 8}]}
+TINY_FIT = {"hidden": 32, "feature_dim": 8, "latent_dim": 3, "ae_batch": 8, "samples_per_state": 16,
+            "ae_steps": 5, "steps": 20}
+
+
+def test_goal_distance_is_centimetres_and_wrapped_degrees_over_the_tolerance():
+    goal = Goal(np.array([0.10, 0.20, np.radians(179.0)]), tolerance={"pos_cm": 2.0, "angle_deg": 10.0})
+    nxt = np.array([[0.13, 0.24, np.radians(-179.0)],  # 5 cm off, 2 degrees off across the wrap
+                    [0.10, 0.20, np.radians(149.0)]])  # on the spot, 30 degrees off
+    d = goal_distance(ROLLER, "roller", goal, nxt)
+    assert np.allclose(d["pos_cm"], [5.0, 0.0]) and np.allclose(d["angle_deg"], [2.0, 30.0])
+    assert np.allclose(d["ratio"], [2.5, 3.0])
+    centre = goal_distance(ROLLER, "roller", Goal(goal.target, fields=("position",)), nxt)
+    assert "angle_deg" not in centre and np.allclose(centre["ratio"], [2.5, 0.0])  # default 2 cm
+
+
+def test_a_goal_point_reads_that_point_alone():
+    target = np.zeros(8)
+    target[6:8] = [0.3, 0.4]  # point 3
+    nxt = np.zeros((1, 8))
+    nxt[0, 0:2] = [5.0, 5.0]  # point 0 far away: not read
+    d = goal_distance(CHAIN, "rope", Goal(target, point=3), nxt)
+    assert np.allclose(d["pos_cm"], [50.0]) and np.allclose(d["ratio"], [50.0])  # rope: 1 cm
+    with pytest.raises(NdivError, match="goal point 4 is out of range: the goal's fields hold 4 points"):
+        Goal(target, point=4).check(CHAIN)
+    with pytest.raises(NdivError, match="goal field 'heading' is not a field"):
+        Goal(target, fields=("heading",)).check(CHAIN)
+    with pytest.raises(NdivError, match="the goal has 3 numbers; this task's next state has 8"):
+        Goal(np.zeros(3)).check(CHAIN)
+
+
+def test_pick_takes_the_nearest_candidates_that_are_far_enough_apart():
+    normalized = np.array([[0.0, 0.0], [0.05, 0.0], [0.5, 0.0], [0.52, 0.0], [0.9, 0.0]])
+    ratio = np.array([0.1, 0.2, 0.3, 0.4, 0.5])
+    assert pick(ratio, normalized, 3, separation=0.1).tolist() == [0, 2, 4]
+    assert pick(ratio, normalized, 5, separation=0.1).tolist() == [0, 2, 4, 1, 3]  # the rest fill, by rank
+    assert pick(ratio, normalized, 2, separation=0.0).tolist() == [0, 1]
+    # plausibility: D's standardised score (here +1, -1, ...) moves a candidate by weight in the ratio
+    d = np.array([-1.0, 1.0, 0.0, 0.0, 0.0])
+    key = rank_key(ratio, d, 0.1)
+    assert np.allclose(key, ratio - 0.1 * d / d.std())
+    assert pick(ratio, normalized, 1, 0.1, d, weight=0.1)[0] == 1
+    with pytest.raises(NdivError, match="k must be at least 1"):
+        pick(ratio, normalized, 0)
+
+
+@pytest.fixture(scope="module")
+def ball_run(ball_dir, tmp_path_factory):
+    from ndiv_train.sample import load_run
+    from ndiv_train.train.fit import fit
+    from ndiv_train.train.runs import plan_run
+
+    out = tmp_path_factory.mktemp("plan") / "run"
+    fit(plan_run(ball_dir / "sparse.h5", out, False, TINY_FIT, preset="none"), progress=False)
+    return load_run(out)
+
+
+def _goal_row(ball_dir) -> int:
+    with __import__("ndiv_data.io.reader", fromlist=["NdivDataset"]).NdivDataset(ball_dir / "dense.h5") as ds:
+        return int(np.flatnonzero(ds.array("state_index") == 0)[3])
+
+
+def test_proposals_are_ranked_f_predictions_and_interpolation_ends_at_them(ball_run, ball_dir):
+    states, images, _ = ball_run.load_states(ball_dir / "dense.h5", [0])
+    target = states[0] + np.array([0.1, 0.05])
+    a = propose(ball_run, states[0], images[0], Goal(target), m=200, k=4, rng=3)
+    b = propose(ball_run, states[0], images[0], Goal(target), m=200, k=4, rng=3)
+    assert np.array_equal(a.actions, b.actions) and a.actions.shape == (4, 2) and a.candidates == 200
+    # each proposal's predicted outcome is F's, and its distance is the goal's measure of it
+    again = ball_run.predict_next_state(states, images, a.normalized[None])[0]
+    assert np.allclose(again, a.predicted, atol=1e-5)
+    assert np.allclose(a.distance["pos_cm"], np.linalg.norm(a.predicted - target, axis=1) * 100, atol=1e-4)
+    assert np.all(np.diff(a.distance["ratio"][:2]) >= 0)
+    path = interpolate(ball_run, states[0], images[0], a, 0, 2, steps=5)
+    assert path["normalized"].shape == (5, 2) and path["plausibility"].shape == (5,)
+    assert np.allclose(path["normalized"][0], a.normalized[0], atol=1e-5)
+    assert np.allclose(path["normalized"][-1], a.normalized[2], atol=1e-5)
+    with pytest.raises(NdivError, match="proposal 9 \\(to\\) is out of range"):
+        interpolate(ball_run, states[0], images[0], a, 0, 9)
+
+
+def test_verify_rebuilds_the_dense_files_hidden_set(ball_dir):
+    from ndiv_data import outcomes
+    from ndiv_data.io.reader import NdivDataset
+
+    inp = outcomes.state_from_file(ball_dir / "dense.h5", 0)
+    with NdivDataset(ball_dir / "dense.h5") as ds:
+        region = ds.constraint(0)
+        rows = np.flatnonzero(ds.array("state_index") == 0)[:40]
+        actions, nxt = ds.array("action")[rows], ds.array("next_state")[rows]
+    rng = np.random.default_rng(0)
+    uniform = rng.uniform(inp.task_object().action_low, inp.task_object().action_high, (60, 2)).astype(np.float32)
+    both = np.concatenate([actions, uniform])
+    checked = outcomes.verify(inp, both)
+    assert np.array_equal(checked["cell_valid"], region.component(both) >= 0)
+    assert checked["cell_valid"][:40].all() and not checked["cell_valid"][40:].all()
+    assert np.allclose(checked["next_states"][:40], nxt, atol=1e-6)  # the dense file's own simulation
+    with pytest.raises(NdivError, match="a ball state has 2 numbers, got 3"):
+        outcomes.state_from_vector(ball_dir / "dense.h5", [0.0, 0.0, 0.0])
+
+
+def test_propose_command_writes_json_and_picture_and_verifies(ball_run, ball_dir, tmp_path, capsys):
+    out, png = tmp_path / "p.json", tmp_path / "p.png"
+    argv = ["propose", "--run", str(ball_run.run_dir), "--data", str(ball_dir / "dense.h5"), "--state", "0",
+            "--goal-data", str(ball_dir / "dense.h5"), "--goal-row", str(_goal_row(ball_dir)), "-m", "300",
+            "-k", "3", "--verify", "--out", str(out), "--png", str(png)]
+    assert run_cli(app, "ndiv-train", argv) == 0, capsys.readouterr().err
+    answer = json.loads(out.read_text())
+    assert answer["task"] == "ball" and answer["candidates"] == 300 and len(answer["proposals"]) == 3
+    first = answer["proposals"][0]
+    assert set(first["action"]) == {"impulse_x", "impulse_y"} or len(first["action"]) == 2
+    assert answer["goal"]["tolerance"] == {"pos_cm": 2.0}
+    for p in answer["proposals"]:
+        assert p["at_goal"] == (p["valid"] and p["simulated_distance"]["ratio"] <= 1.0)
+    assert answer["verified"]["of"] == 3 and png.stat().st_size > 0
+    assert "verified:" in capsys.readouterr().err
+    path = tmp_path / "i.json"
+    argv = ["interpolate"] + argv[1:-5] + ["--from", "1", "--to", "2", "--steps", "4", "--verify", "--out", str(path)]
+    assert run_cli(app, "ndiv-train", argv) == 0, capsys.readouterr().err
+    points = json.loads(path.read_text())["points"]
+    assert len(points) == 4 and all(p["predicted_valid"] == (p["plausibility"] >= 0) for p in points)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--state", "0", "--state-vector", "0,0"], "give the state one way"),
+    (["--state", "0"], "give the goal one way"),
+    (["--state", "5", "--goal", "0.1,0.1"], "--state must be a row 0..0"),
+    (["--state", "0", "--goal", "0.1"], "the goal has 1 numbers; this task's next state has 2"),
+    (["--state", "0", "--goal", "0.1,x"], "--goal must be comma-separated numbers"),
+])
+def test_propose_refuses_bad_input_in_one_line(ball_run, ball_dir, capsys, extra, message):
+    argv = ["propose", "--run", str(ball_run.run_dir), "--data", str(ball_dir / "dense.h5")] + extra
+    assert run_cli(app, "ndiv-train", argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ndiv-train: error:") and message in err[0]
+
+
+def test_an_image_alone_proposes_but_cannot_be_verified(ball_run, ball_dir, tmp_path, capsys):
+    from ndiv_data import render
+
+    states, images, _ = ball_run.load_states(ball_dir / "dense.h5", [0])
+    png = tmp_path / "state.png"
+    render.write_png(png, images[0])
+    argv = ["propose", "--run", str(ball_run.run_dir), "--image", str(png), "--goal", "0.1,0.1", "-m", "50",
+            "--out", str(tmp_path / "a.json")]
+    assert run_cli(app, "ndiv-train", argv) == 0, capsys.readouterr().err
+    assert run_cli(app, "ndiv-train", argv + ["--verify"]) == 1
+    assert "is an image alone: --verify needs the state vector" in capsys.readouterr().err
+
+
+class PerfectRun:
+    """A 'run' whose G draws valid actions from the hidden set and whose F is the simulator itself."""
+
+    sampling_noise = 0.0
+
+    def __init__(self, truth, simulate):
+        self.truth, self.simulate = truth, simulate
+        self.info = truth.info
+
+    def draw_latents(self, m, n, rng):
+        return np.random.default_rng(rng).uniform(0, 1, (m, n, 2)).astype(np.float32)
+
+    def sample_actions(self, states, images, n, z=None, rng=None, eps=None):
+        region = self.truth.states[0].region
+        cand = 2 * z - 1
+        ok = region.component(self.truth.denormalize(cand[0])) >= 0
+        return np.where(ok[None, :, None], cand, self.truth.states[0].oracle_actions[: n][None]).astype(np.float32)
+
+    def predict_next_state(self, states, images, actions):
+        return self.simulate(states[0], self.truth.denormalize(actions[0]))[None]
+
+    def plausibility(self, states, images, actions):
+        return None
+
+    def denormalize(self, actions):
+        return self.truth.denormalize(actions)
+
+
+def test_planning_scores_what_a_perfect_model_reaches(ball_dir):
+    from ndiv_data.tasks import get_task
+    from ndiv_train.evaluation import planning
+    from ndiv_train.evaluation.truth import load_truth
+    from ndiv_train.plan import draw_candidates
+
+    truth = load_truth(ball_dir / "dense.h5")
+    task = get_task("ball", **truth.sim_params)
+    simulate = lambda s, a: task.simulate(np.repeat(s[None], len(a), 0), np.asarray(a, np.float32))  # noqa: E731
+    ok = lambda s, a, n: task.outcome_valid(np.repeat(s[None], len(a), 0), a, n)  # noqa: E731
+    perfect = PerfectRun(truth, simulate)
+    budgets = (10, 100, 400)
+    result = planning.evaluate_planning(truth, {"perfect": [perfect]}, [perfect], truth.states[0].actions[:300],
+                                        simulate, ok, goals=12, budgets=budgets, k=3, seed=1)
+    rows = result["rows"]
+    assert set(rows) == {"perfect", "random", "replay", "oracle"} and result["tolerance"] == {"pos_cm": 2.0}
+    # F is the simulator and every action valid: the first proposal reaches the goal exactly when the
+    # best candidate's predicted distance is within tolerance (counted here independently)
+    state = truth.states[0]
+    goals = planning.draw_goals(truth, state, ok, 12, np.random.default_rng([1, 0]))
+    cands = draw_candidates(perfect, state.state, state.image, max(budgets), rng=[1, 0, 3])
+    for m in budgets:
+        best = [goal_distance(truth.info.state_layout, "ball", Goal(state.next_states[g]), cands.predicted[:m])["ratio"].min()
+                for g in goals]
+        assert rows["perfect"][0][str(m)]["success@1"] == pytest.approx(np.mean(np.array(best) <= 1.0))
+        assert rows["perfect"][0][str(m)]["valid@1"] == 1.0 and rows["oracle"][0][str(m)]["valid@1"] == 1.0
+    assert rows["perfect"][0]["400"]["success@1"] > rows["random"][0]["400"]["success@1"]
