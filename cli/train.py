@@ -110,11 +110,13 @@ def report_command(
     evals: List[Path] = typer.Argument(..., help="eval.json files or run folders holding one."),
     out: Path = typer.Option(Path("report"), help="Folder for table1.{md,csv,json} and the figures."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Also draw Fig. 2 and Fig. 3 (PNG)."),
+    planning: List[Path] = typer.Option([], "--planning", help="A planning-TASK.json of scripts/evaluate_planning.py "
+                                                               "(repeatable): its tables follow Table 1."),
 ) -> None:
     """Table 1 (mean ± std over seeds) and Figures 2-3 from evaluations."""
     from ndiv_train.evaluation.report import write_report
 
-    for path in write_report(evals, out, figures=figures):
+    for path in write_report(evals, out, figures=figures, planning=planning):
         console.print(f"wrote {path}")
 
 

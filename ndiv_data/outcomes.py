@@ -76,7 +76,8 @@ def state_from_image(path, png) -> StateInput:
     if bgr is None:
         raise NdivError(f"{png} is not an image OpenCV can read")
     if bgr.shape[:2] != (info.image_size, info.image_size):
-        raise NdivError(f"{png} is {bgr.shape[1]}x{bgr.shape[0]}; the run's states are {info.image_size}x{info.image_size}")
+        size = info.image_size
+        raise NdivError(f"{png} is {bgr.shape[1]}x{bgr.shape[0]}; the run's states are {size}x{size}")
     return StateInput(info.task, dict(info.sim_params), info.seed, bgr[..., ::-1].copy(), None, None, str(png))
 
 
@@ -84,11 +85,13 @@ def verify(inp: StateInput, actions, device: str = "cpu") -> dict:
     """Simulate actions (k, A), physical units, from the state: {next_states (k, S), cell_valid,
     outcome_valid, valid (k,) bool}; valid = in a valid cell and within the outcome limits."""
     if inp.state is None:
-        raise NdivError(f"{inp.source} is an image alone: --verify needs the state vector (give --state or --state-vector)")
+        raise NdivError(f"{inp.source} is an image alone: --verify needs the state vector "
+                        "(give --state or --state-vector)")
     task = inp.task_object()
     cells = getattr(task.params, "cells", "per_state")
     if inp.state_id is None and cells != "shared":
-        raise NdivError(f"{inp.task}'s hidden cells differ per state: verify a state given as a row of a file (--state)")
+        raise NdivError(f"{inp.task}'s hidden cells differ per state: verify a state given as a row of a file "
+                        "(--state)")
     region = task.region_for(inp.seed, inp.state_id if inp.state_id is not None else 0, inp.state)
     actions = np.asarray(actions, np.float32).reshape(-1, task.action_dim)
     starts = np.repeat(inp.state[None], len(actions), axis=0)

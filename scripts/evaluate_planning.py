@@ -1,16 +1,18 @@
 """The planning evaluation (specs/evaluation.md, section 5) of trained runs on a dense file's states.
 
     python scripts/evaluate_planning.py --dense runs/reproduce/data/roller/dense.h5 \\
-        --runs runs/reproduce/runs/roller-*-s? --out runs/reproduce/report/planning-roller.json
+        --runs runs/reproduce/runs/roller-*-s? --out runs/reproduce/planning/planning-roller.json
 
 A script, like resimulate.py, because it simulates and ndiv_train never imports Warp: the loop is
-ndiv_train/evaluation/planning.py, the simulator ndiv_data's. Rows are named by each run's method
-(seeds pooled); `random` and `replay` are ranked by the F of the --reference method's runs (ndiv).
+ndiv_train/evaluation/planning.py, the simulator ndiv_data's. Rows are named by each run's folder,
+TASK-ROW-sSEED (else by its method; seeds pooled); `random` and `replay` are ranked by the F (and D)
+of the --reference row's runs (ndiv), seed by seed. `ndiv-train report --planning FILE` tabulates it.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -20,7 +22,16 @@ import numpy as np
 from ndiv_data.errors import NdivError
 from ndiv_data.io.atomic import write_text_atomic
 
+from ndiv_train.plan.propose import WEIGHT  # noqa: E402
+
 SHOWN = ("success@1", "success@k", "valid@1")
+
+
+def row_name(run) -> str:
+    """A run's row: ROW of a folder named TASK-ROW-sSEED (as reproduce.py names them: ndiv+codes stays
+    apart from ndiv), else its method."""
+    match = re.fullmatch(rf"{re.escape(run.info.task)}-(.+)-s\d+", run.run_dir.name)
+    return match.group(1) if match else run.method
 
 
 def main(argv=None) -> int:
@@ -34,7 +45,7 @@ def main(argv=None) -> int:
     parser.add_argument("--budgets", default="10,100,1000,10000", help="candidate budgets M")
     parser.add_argument("--k", type=int, default=5, help="proposals per goal")
     parser.add_argument("--states", type=int, help="test states to use (default: all)")
-    parser.add_argument("--weight", type=float, default=0.0, help="weight of D's standardised score in the ranking")
+    parser.add_argument("--weight", type=float, default=WEIGHT, help="weight of D's standardised score in the ranking")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch and Warp device")
     args = parser.parse_args(argv)
@@ -49,7 +60,7 @@ def main(argv=None) -> int:
         runs: dict = {}
         for path in sorted(args.runs):
             run = load_run(path, device=args.device)
-            runs.setdefault(run.method, []).append(run)
+            runs.setdefault(row_name(run), []).append(run)
         if args.reference not in runs:
             raise NdivError(f"no {args.reference} run among --runs: random and replay are ranked by its F")
         sparse = args.sparse or runs[args.reference][0].data_path

@@ -10,7 +10,8 @@ on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.m
 re-simulated), which the report shows as separate tables.
 
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
-report, scripts/resimulate.py), run as a child process and logged with its wall time to
+report, scripts/resimulate.py, scripts/evaluate_planning.py: the proposals of each task's runs for goals,
+section 5 of specs/evaluation.md), run as a child process and logged with its wall time to
 OUT/reproduce.json. Finished steps are skipped when re-run, so an interrupted reproduction resumes.
 """
 from __future__ import annotations
@@ -160,6 +161,21 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
                 evaluate_argv(run, data / "dense_seen.h5", seen, cfg), threads_env(threads))
 
 
+def planning(log: Log, out: Path, data: Path, task_runs: list[tuple]) -> list[Path]:
+    """The planning evaluation of one task's runs (specs/evaluation.md, section 5), when an ndiv run
+    ranks its references; skipped when its file is newer than every run's eval.json."""
+    if not any(r[2] == "ndiv" for r in task_runs):
+        return []
+    path = out / "planning" / f"planning-{task_runs[0][0]}.json"
+    evals = [r[1] / "eval.json" for r in task_runs]
+    if not (path.exists() and all(e.exists() and e.stat().st_mtime < path.stat().st_mtime for e in evals)):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        log.run(f"planning {task_runs[0][0]}", [sys.executable, str(HERE / "evaluate_planning.py"), "--dense",
+                                                 str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs],
+                                                 "--out", str(path)])
+    return [path]
+
+
 def planned_runs(out: Path, tasks: list[str], methods: list[str], seeds: list[int], extra: dict) -> list[tuple]:
     """(task, run folder, row, seed) of every fit: each task's methods, then its extra rows."""
     rows = {task: methods + (extra[task].split(",") if task in extra else []) for task in tasks}
@@ -201,7 +217,9 @@ def main(argv=None) -> int:
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(fit_and_evaluate, runs))
     seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
-    log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report")])
+    plans = [p for task in tasks for p in planning(log, out, folders[task], [r for r in runs if r[0] == task])]
+    log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report"),
+                       *[a for p in plans for a in ("--planning", str(p))]])
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
     log.save()
     print(f"reproduction finished in {log.record['total_seconds']} s: {out / 'report' / 'table1.md'}")

@@ -215,8 +215,29 @@ def test_planning_scores_what_a_perfect_model_reaches(ball_dir):
     goals = planning.draw_goals(truth, state, ok, 12, np.random.default_rng([1, 0]))
     cands = draw_candidates(perfect, state.state, state.image, max(budgets), rng=[1, 0, 3])
     for m in budgets:
-        best = [goal_distance(truth.info.state_layout, "ball", Goal(state.next_states[g]), cands.predicted[:m])["ratio"].min()
+        layout = truth.info.state_layout
+        best = [goal_distance(layout, "ball", Goal(state.next_states[g]), cands.predicted[:m])["ratio"].min()
                 for g in goals]
         assert rows["perfect"][0][str(m)]["success@1"] == pytest.approx(np.mean(np.array(best) <= 1.0))
         assert rows["perfect"][0][str(m)]["valid@1"] == 1.0 and rows["oracle"][0][str(m)]["valid@1"] == 1.0
     assert rows["perfect"][0]["400"]["success@1"] > rows["random"][0]["400"]["success@1"]
+
+
+def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path):
+    from ndiv_train.evaluation.planning_report import planning_claims, planning_markdown
+
+    def seed(s1, sk):
+        return {"100": {"success@1": s1, "success@k": sk, "all_valid@k": 1.0, "valid@1": 1.0}}
+
+    data = {"task": "roller", "budgets": [100], "k": 5, "num_states": 2, "goals_per_state": 3, "weight": 0.25,
+            "tolerance": {"pos_cm": 2.0, "angle_deg": 10.0},
+            "rows": {"ndiv": [seed(0.5, 0.8), seed(0.7, 0.8)], "vae": [seed(0.4, 0.9), seed(0.4, 0.9)],
+                     "replay": [seed(0.55, 0.6)], "random": [seed(0.1, 0.2)], "oracle": [seed(1.0, 1.0)]}}
+    (line,) = planning_claims(data)
+    assert "success@1 0.600 ahead of the best other row (replay 0.550)" in line
+    assert "success@5 0.800 NOT ahead of the best other row (vae 0.900)" in line
+    assert "NOT within 0.15 of the oracle on success@5 (gap 0.200)" in line
+    path = tmp_path / "planning-roller.json"
+    path.write_text(json.dumps(data))
+    text = "\n".join(planning_markdown([path]))
+    assert "tolerance 2 cm and 10 deg" in text and "| ndiv | 0.600 ± 0.141 / 0.800 ± 0.000 | 1.000 ± 0.000 |" in text

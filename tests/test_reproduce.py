@@ -23,11 +23,14 @@ def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     assert {"gan", "gan+drs", "ndiv", "ndiv+drs", "oracle", "uniform"} <= set(table)
     assert table["ndiv"]["outcome_validity"]["count"] == 1
     assert (tmp_path / "report" / "fig2_ball.png").exists() and (tmp_path / "report" / "fig3_ball.png").exists()
+    assert "planning ball" in labels and "# Planning" in (tmp_path / "report" / "table1.md").read_text()
+    planning = json.loads((tmp_path / "report" / "table1.json").read_text())["planning"]["ball"]
+    assert set(planning["rows"]) == {"gan", "ndiv", "random", "replay", "oracle"}
     # a second call finds everything done: no generate, fit work or evaluation is repeated
     again = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     labels = [s["label"] for s in json.loads((tmp_path / "reproduce.json").read_text())["steps"]]
-    assert not any(l.startswith(("generate", "evaluate")) for l in labels)
+    assert not any(l.startswith(("generate", "evaluate", "planning")) for l in labels)
 
 
 def test_presets_reach_the_fit_and_an_explicit_steps_wins(tmp_path):

@@ -214,8 +214,9 @@ def _summary(table: dict) -> dict:
             "claims": {t: claims(r) for t, r in table.items()}}
 
 
-def write_report(paths, out, figures: bool = True) -> list[Path]:
-    """table1.{md,csv,json} and the figures; seen-states figures go to OUT/seen/."""
+def write_report(paths, out, figures: bool = True, planning=()) -> list[Path]:
+    """table1.{md,csv,json} and the figures; seen-states figures go to OUT/seen/; with `planning` files
+    (scripts/evaluate_planning.py), their tables after Table 1's."""
     evals = find_evals(paths)
     held, seen = by_state_set(evals)
     out = Path(out)
@@ -225,7 +226,13 @@ def write_report(paths, out, figures: bool = True) -> list[Path]:
     if seen:
         payload[SEEN] = _summary(seen_table)
     written = [out / "table1.md", out / "table1.csv", out / "table1.json"]
-    write_text_atomic(written[0], markdown(table, held, seen_table, seen))
+    text = markdown(table, held, seen_table, seen)
+    if planning:
+        from ndiv_train.evaluation.planning_report import planning_markdown, read_planning
+
+        text += "\n" + "\n".join(planning_markdown(planning))
+        payload["planning"] = {read_planning(p)["task"]: read_planning(p) for p in planning}
+    write_text_atomic(written[0], text)
     write_csv(written[1], table, seen_table)
     write_text_atomic(written[2], json.dumps(payload, indent=1, sort_keys=True))
     if figures:

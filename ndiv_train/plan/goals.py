@@ -44,7 +44,8 @@ class Goal:
             names = [f["name"] for f in fields]
             unknown = [n for n in self.fields if n not in names]
             if unknown:
-                raise NdivError(f"goal field {unknown[0]!r} is not a field of this task's state (fields: {', '.join(names)})")
+                raise NdivError(f"goal field {unknown[0]!r} is not a field of this task's state "
+                                f"(fields: {', '.join(names)})")
             fields = [f for f in fields if f["name"] in self.fields]
         if self.point is not None:
             points = [f for f in fields if f["units"] == "m" and (f["stop"] - f["start"]) % 2 == 0]

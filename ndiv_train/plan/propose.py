@@ -28,7 +28,7 @@ from ndiv_data.errors import NdivError
 from ndiv_train.plan.goals import Goal, goal_distance
 
 SEPARATION = 0.1  # the default least distance between two proposals, normalised action box
-WEIGHT = 0.0  # the default weight of D's standardised score against the distance ratio
+WEIGHT = 0.25  # D's standardised score against the distance ratio (chosen on seen states: docs/planning.md)
 
 
 @dataclass

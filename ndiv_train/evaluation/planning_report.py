@@ -1,0 +1,84 @@
+"""The planning tables of the report: success@1 / success@k per budget M, mean ± std over seeds, from the
+planning-TASK.json files of scripts/evaluate_planning.py, with each method compared to the strongest
+other row (the best baseline, `random`, `replay`) and to the `oracle` ceiling."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ndiv_data.errors import NdivError
+
+ORDER = ("vae", "gan", "ndiv", "random", "replay", "oracle")
+BASELINES = ("vae", "gan")
+ORACLE_GAP = 0.15  # success@k within this of the oracle's counts as near the ceiling (issue target)
+
+
+def read_planning(path) -> dict:
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise NdivError(f"cannot read the planning file {path}: {exc}") from None
+    if "rows" not in data or "budgets" not in data:
+        raise NdivError(f"{path} is not a planning file (scripts/evaluate_planning.py writes them)")
+    return data
+
+
+def _stats(seeds: list[dict], m: str, key: str) -> tuple[float, float | None]:
+    v = [s[m][key] for s in seeds]
+    return float(np.mean(v)), (float(np.std(v, ddof=1)) if len(v) > 1 else None)
+
+
+def _cell(stat) -> str:
+    mean, std = stat
+    return f"{mean:.3f}" if std is None else f"{mean:.3f} ± {std:.3f}"
+
+
+def planning_claims(data: dict) -> list[str]:
+    """ndiv against the strongest other row and the oracle, per budget, on success@1 and success@k."""
+    rows, k = data["rows"], data["k"]
+    if "ndiv" not in rows:
+        return []
+    out = []
+    for m in map(str, data["budgets"]):
+        parts = []
+        for key, label in (("success@1", "success@1"), ("success@k", f"success@{k}")):
+            mine = _stats(rows["ndiv"], m, key)[0]
+            others = {r: _stats(rows[r], m, key)[0] for r in rows if r not in ("ndiv", "oracle")}
+            best = max(others, key=others.get)
+            verdict = "ahead of" if mine > others[best] else "NOT ahead of"
+            parts.append(f"{label} {mine:.3f} {verdict} the best other row ({best} {others[best]:.3f})")
+        gap = _stats(rows["oracle"], m, "success@k")[0] - _stats(rows["ndiv"], m, "success@k")[0]
+        near = "within" if gap <= ORACLE_GAP else "NOT within"
+        parts.append(f"{near} {ORACLE_GAP} of the oracle on success@{k} (gap {gap:.3f})")
+        out.append(f"M = {int(m):,}: ndiv " + "; ".join(parts))
+    return out
+
+
+def planning_markdown(paths) -> list[str]:
+    """The report's planning section, one table per file (task)."""
+    out = ["# Planning (action proposals for a goal)", "",
+           "Protocol: specs/evaluation.md, section 5. Per held-out state, goals drawn from the truth's valid outcomes; "
+           "each row's k proposals of M candidates simulated; a success is a valid action whose outcome lies within "
+           "the tolerance. Mean ± std over seeds (`oracle` has one draw).", ""]
+    for path in paths:
+        data = read_planning(path)
+        rows, k = data["rows"], data["k"]
+        units = (("pos_cm", "cm"), ("angle_deg", "deg"))
+        tol = " and ".join(f"{data['tolerance'][key]:g} {unit}" for key, unit in units if key in data["tolerance"])
+        out += [f"## {data['task']}", "",
+                f"{data['num_states']} states x {data['goals_per_state']} goals, k = {k}, tolerance {tol}, "
+                f"plausibility weight {data.get('weight', 0):g}; cells: success@1 / success@{k}; last column: "
+                f"every one of the k valid, at M = {max(data['budgets']):,}", ""]
+        budgets = list(map(str, data["budgets"]))
+        out += ["| row | " + " | ".join(f"M = {int(m):,}" for m in budgets) + f" | all valid@{k} |",
+                "|---" * (len(budgets) + 2) + "|"]
+        for row in [r for r in ORDER if r in rows] + sorted(r for r in rows if r not in ORDER):
+            cells = [f"{_cell(_stats(rows[row], m, 'success@1'))} / {_cell(_stats(rows[row], m, 'success@k'))}"
+                     for m in budgets]
+            valid = _cell(_stats(rows[row], budgets[-1], "all_valid@k"))
+            out.append(f"| {row} | " + " | ".join(cells) + f" | {valid} |")
+        out.append("")
+        out += [f"- {line}" for line in planning_claims(data)] + [""]
+    return out
