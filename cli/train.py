@@ -143,8 +143,8 @@ GOAL_DATA_OPT = typer.Option(None, "--goal-data", help="File whose next_state --
 GOAL_ROW_OPT = typer.Option(None, "--goal-row", help="The goal: the next state of this row of --goal-data.")
 FIELD_OPT = typer.Option([], "--goal-field", help="A state field that counts (repeatable; default: all).")
 POINT_OPT = typer.Option(None, "--goal-point", help="One point of the point fields that counts (rope: 0-39).")
-TOL_CM_OPT = typer.Option(None, "--tol-cm", help="Position tolerance, cm (default: specs/evaluation.md, 5).")
-TOL_DEG_OPT = typer.Option(None, "--tol-deg", help="Angle tolerance, degrees (default: specs/evaluation.md, 5).")
+TOL_CM_OPT = typer.Option(None, "--tol-cm", help="Position tolerance, cm (default: specs/evaluation.md, 8).")
+TOL_DEG_OPT = typer.Option(None, "--tol-deg", help="Angle tolerance, degrees (default: specs/evaluation.md, 8).")
 
 
 @app.command("propose")

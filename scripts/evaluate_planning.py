@@ -1,4 +1,4 @@
-"""The planning evaluation (specs/evaluation.md, section 5) of trained runs on a dense file's states.
+"""The planning evaluation (specs/evaluation.md, section 8) of trained runs on a dense file's states.
 
     python scripts/evaluate_planning.py --dense runs/reproduce/data/roller/dense.h5 \\
         --runs runs/reproduce/runs/roller-*-s? --out runs/reproduce/planning/planning-roller.json

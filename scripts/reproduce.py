@@ -11,7 +11,7 @@ re-simulated), which the report shows as separate tables.
 
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
 report, scripts/resimulate.py, scripts/evaluate_planning.py: the proposals of each task's runs for goals,
-section 5 of specs/evaluation.md), run as a child process and logged with its wall time to
+section 8 of specs/evaluation.md), run as a child process and logged with its wall time to
 OUT/reproduce.json. Finished steps are skipped when re-run, so an interrupted reproduction resumes.
 """
 from __future__ import annotations
@@ -162,7 +162,7 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
 
 
 def planning(log: Log, out: Path, data: Path, task_runs: list[tuple]) -> list[Path]:
-    """The planning evaluation of one task's runs (specs/evaluation.md, section 5), when an ndiv run
+    """The planning evaluation of one task's runs (specs/evaluation.md, section 8), when an ndiv run
     ranks its references; skipped when its file is newer than every run's eval.json."""
     if not any(r[2] == "ndiv" for r in task_runs):
         return []

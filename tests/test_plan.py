@@ -11,7 +11,7 @@ from ndiv_cli.common import run as run_cli
 from ndiv_cli.train import app
 from ndiv_data.errors import NdivError
 from ndiv_train.plan import Goal, goal_distance, interpolate, pick, propose
-from ndiv_train.plan.propose import rank_key
+from ndiv_train.plan.propose import Candidates, rank_key
 
 ROLLER = {"dim": 3, "fields": [{"name": "position", "units": "m", "start": 0, "stop": 2},
                                {"name": "heading", "units": "rad", "start": 2, "stop": 3}]}
@@ -52,11 +52,17 @@ def test_pick_takes_the_nearest_candidates_that_are_far_enough_apart():
     assert pick(ratio, normalized, 3, separation=0.1).tolist() == [0, 2, 4]
     assert pick(ratio, normalized, 5, separation=0.1).tolist() == [0, 2, 4, 1, 3]  # the rest fill, by rank
     assert pick(ratio, normalized, 2, separation=0.0).tolist() == [0, 1]
-    # plausibility: D's standardised score (here +1, -1, ...) moves a candidate by weight in the ratio
+    # plausibility moves a candidate by weight in the ratio; it is D's standardised score minus the
+    # standardised latent stretch
     d = np.array([-1.0, 1.0, 0.0, 0.0, 0.0])
-    key = rank_key(ratio, d, 0.1)
-    assert np.allclose(key, ratio - 0.1 * d / d.std())
+    assert np.allclose(rank_key(ratio, d, 0.1), ratio - 0.1 * d)
     assert pick(ratio, normalized, 1, 0.1, d, weight=0.1)[0] == 1
+    stretch = np.array([0.0, 0.0, 3.0, 0.0, 1.0])
+    cands = Candidates(normalized, np.zeros((5, 2)), d, stretch=stretch)
+    standard = lambda x: (x - x.mean()) / x.std()  # noqa: E731
+    assert np.allclose(cands.score(), standard(d) - standard(stretch))
+    assert np.allclose(cands.head(3).score(), standard(d[:3]) - standard(stretch[:3]))
+    assert Candidates(normalized, np.zeros((5, 2)), None).score() is None
     with pytest.raises(NdivError, match="k must be at least 1"):
         pick(ratio, normalized, 0)
 
@@ -169,6 +175,7 @@ class PerfectRun:
     """A 'run' whose G draws valid actions from the hidden set and whose F is the simulator itself."""
 
     sampling_noise = 0.0
+    config = type("Config", (), {"latent_dim": 2})
 
     def __init__(self, truth, simulate):
         self.truth, self.simulate = truth, simulate

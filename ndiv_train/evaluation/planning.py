@@ -1,4 +1,4 @@
-"""The planning evaluation (specs/evaluation.md, section 5): can a run's proposals reach a goal?
+"""The planning evaluation (specs/evaluation.md, section 8): can a run's proposals reach a goal?
 
 Per test state of a dense file, `goals` goals are drawn from the truth half's next states whose actions
 are valid and whose outcomes are within the limits (every goal is reachable). For each row and budget M
@@ -47,7 +47,7 @@ def _picks(layout, task, goals: list[Goal], cands: Candidates, budgets, k: int, 
         sub = cands.head(m)
         for g, goal in enumerate(goals):
             ratio = goal_distance(layout, task, goal, sub.predicted)["ratio"]
-            out[m, g] = pick(ratio, sub.normalized, k, separation, sub.plausibility, weight)
+            out[m, g] = pick(ratio, sub.normalized, k, separation, sub.score(), weight)
     return out
 
 

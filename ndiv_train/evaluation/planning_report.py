@@ -59,7 +59,7 @@ def planning_claims(data: dict) -> list[str]:
 def planning_markdown(paths) -> list[str]:
     """The report's planning section, one table per file (task)."""
     out = ["# Planning (action proposals for a goal)", "",
-           "Protocol: specs/evaluation.md, section 5. Per held-out state, goals drawn from the truth's valid outcomes; "
+           "Protocol: specs/evaluation.md, section 8. Per held-out state, goals drawn from the truth's valid outcomes; "
            "each row's k proposals of M candidates simulated; a success is a valid action whose outcome lies within "
            "the tolerance. Mean ± std over seeds (`oracle` has one draw).", ""]
     for path in paths:

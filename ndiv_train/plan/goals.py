@@ -5,7 +5,7 @@ all of them (the default), some by name (`fields=("position",)`: the capsule's c
 or one point of a point field (`point=39`: the rope's free end). The distance of a predicted or simulated
 next state to the goal is the forward model's error measure restricted to that part (mean point distance
 in cm over the metre fields, mean wrapped angle difference in degrees over the radian fields), and its
-`ratio` is the larger of the two divided by the tolerance (specs/evaluation.md, section 5): a next state
+`ratio` is the larger of the two divided by the tolerance (specs/evaluation.md, section 8): a next state
 is at the goal when ratio <= 1. Proposals are ranked by that ratio, so a goal with a position and a
 heading weighs each by its own tolerance.
 """
@@ -18,7 +18,7 @@ import numpy as np
 from ndiv_data.errors import NdivError
 from ndiv_train.evaluation.forward_error import ANGLE_KEY, POSITION_KEY, row_errors
 
-# The default tolerances of a goal per task (specs/evaluation.md, section 5).
+# The default tolerances of a goal per task (specs/evaluation.md, section 8).
 TOLERANCES = {
     "ball": {POSITION_KEY: 2.0},
     "roller": {POSITION_KEY: 2.0, ANGLE_KEY: 10.0},

@@ -8,10 +8,11 @@
     best.actions          # (k, A) physical units, best first; best.predicted: F's next states
 
 G draws m candidate actions at the state, F predicts each one's next state, and the candidates are
-ranked by their predicted distance to the goal (goals.py: distance / tolerance). Where the run has a
-discriminator the ranking also weighs plausibility: the key is ratio - weight * (D's score, standardised
-over the candidates), so of two candidates predicted equally near the goal the one D finds more like the
-training actions comes first.
+ranked by their predicted distance to the goal (goals.py: distance / tolerance) and their plausibility:
+the key is ratio - weight * plausibility, where plausibility is D's score (where the run has a
+discriminator) minus G's latent stretch at the candidate (log |dG/dz|: large where G crosses from one
+mode to another, the gaps between valid cells), each standardised over the candidates. Of two candidates
+predicted equally near the goal, the one more like the training actions comes first.
 The k proposals are picked greedily down the ranking, each at least `separation` (normalised action
 box [-1, 1]) from those already picked, so they are k different ways to the goal rather than k copies
 of one; when fewer than k candidates are that far apart, the nearest-ranked others fill the list.
@@ -28,7 +29,8 @@ from ndiv_data.errors import NdivError
 from ndiv_train.plan.goals import Goal, goal_distance
 
 SEPARATION = 0.1  # the default least distance between two proposals, normalised action box
-WEIGHT = 0.25  # D's standardised score against the distance ratio (chosen on seen states: docs/planning.md)
+WEIGHT = 0.15  # plausibility against the distance ratio (chosen on seen states: docs/planning.md)
+STEP = 1e-2  # the latent step of latent_stretch's finite differences
 
 
 @dataclass
@@ -40,6 +42,7 @@ class Candidates:
     plausibility: np.ndarray | None  # (m,) D's scores (None: the run has no D)
     z: np.ndarray | None = None  # (m, latent) the latents G decoded (None: actions given, not drawn)
     eps: np.ndarray | None = None  # (m, feature) the conditioning noise G read (None: none)
+    stretch: np.ndarray | None = None  # (m,) log |dG/dz| at z (None: actions given)
 
     def __len__(self) -> int:
         return len(self.normalized)
@@ -47,7 +50,21 @@ class Candidates:
     def head(self, m: int) -> "Candidates":
         """The first m candidates (a smaller budget of the same draw)."""
         cut = lambda x: None if x is None else x[:m]  # noqa: E731
-        return Candidates(self.normalized[:m], self.predicted[:m], cut(self.plausibility), cut(self.z), cut(self.eps))
+        return Candidates(self.normalized[:m], self.predicted[:m], cut(self.plausibility), cut(self.z), cut(self.eps),
+                          cut(self.stretch))
+
+    def score(self) -> np.ndarray | None:
+        """Plausibility (m,): standardised D score minus standardised latent stretch, of what the run has."""
+        parts = [_standard(self.plausibility), None if self.stretch is None else -_standard(self.stretch)]
+        parts = [p for p in parts if p is not None]
+        return sum(parts) if parts else None
+
+
+def _standard(x: np.ndarray | None) -> np.ndarray | None:
+    if x is None:
+        return None
+    x = np.asarray(x, np.float64)
+    return (x - x.mean()) / max(float(x.std()), 1e-12)
 
 
 def _one(state, image) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +85,19 @@ def draw_candidates(run, state, image, m: int, rng=0) -> Candidates:
     normalized = run.sample_actions(states, images, m, z=z, eps=eps)
     cands = score_actions(run, state, image, normalized[0])
     cands.z, cands.eps = z[0], None if eps is None else eps[0]
+    cands.stretch = latent_stretch(run, states, images, z, eps, normalized)
     return cands
+
+
+def latent_stretch(run, states, images, z, eps, actions, h: float = STEP) -> np.ndarray:
+    """(m,) log of |dG/dz|'s Frobenius norm at each latent (forward differences of step h over the
+    continuous latent dims; the one-hot codes are not differentiated)."""
+    columns = []
+    for i in range(run.config.latent_dim):
+        moved = z.copy()
+        moved[..., i] += h
+        columns.append((run.sample_actions(states, images, z.shape[1], z=moved, eps=eps) - actions)[0] / h)
+    return np.log(np.sqrt(sum((c ** 2).sum(-1) for c in columns)) + 1e-9)
 
 
 def score_actions(run, state, image, normalized) -> Candidates:
@@ -81,11 +110,10 @@ def score_actions(run, state, image, normalized) -> Candidates:
 
 
 def rank_key(ratio: np.ndarray, plausibility: np.ndarray | None = None, weight: float = WEIGHT) -> np.ndarray:
-    """What the candidates are ranked by (ascending): ratio - weight * standardised plausibility."""
+    """What the candidates are ranked by (ascending): ratio - weight * plausibility (Candidates.score)."""
     if plausibility is None or weight == 0 or len(ratio) < 2:
         return np.asarray(ratio, np.float64)
-    p = np.asarray(plausibility, np.float64)
-    return ratio - weight * (p - p.mean()) / max(float(p.std()), 1e-12)
+    return ratio - weight * np.asarray(plausibility, np.float64)
 
 
 def pick(ratio: np.ndarray, normalized: np.ndarray, k: int, separation: float = SEPARATION,
@@ -126,7 +154,7 @@ def propose_from(run, cands: Candidates, goal: Goal, k: int = 5, separation: flo
     """The k proposals among given candidates."""
     layout = run.info.state_layout
     dist = goal_distance(layout, run.info.task, goal.check(layout), cands.predicted)
-    idx = pick(dist["ratio"], cands.normalized, k, separation, cands.plausibility, weight)
+    idx = pick(dist["ratio"], cands.normalized, k, separation, cands.score(), weight)
     take = lambda x: None if x is None else x[idx]  # noqa: E731
     return Proposals(cands.normalized[idx], run.denormalize(cands.normalized[idx]), cands.predicted[idx],
                      {key: v[idx] for key, v in dist.items()}, take(cands.plausibility), take(cands.z),
