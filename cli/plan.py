@@ -44,8 +44,9 @@ def state_input(run, data: Optional[Path], state: Optional[int], vector: Optiona
 
 def goal_of(run, goal: Optional[str], goal_data: Optional[Path], goal_row: Optional[int], fields: List[str],
             point: Optional[int], tol_cm: Optional[float], tol_deg: Optional[float]):
-    """The goal: a next-state vector (--goal; with --goal-point, the point's x, y alone will do) or the
-    next state of row --goal-row of --goal-data; --goal-field and --goal-point choose the part that counts."""
+    """The goal: a next-state vector (--goal; with --goal-field or --goal-point, the numbers of that part
+    alone will do) or the next state of row --goal-row of --goal-data; --goal-field and --goal-point
+    choose the part that counts."""
     from ndiv_data.io.reader import NdivDataset
     from ndiv_train.plan import TOLERANCES, Goal
 
@@ -54,10 +55,12 @@ def goal_of(run, goal: Optional[str], goal_data: Optional[Path], goal_row: Optio
         raise NdivError("give the goal one way: --goal NUMBERS or --goal-row ROW (of --goal-data)")
     if goal is not None:
         target = numbers(goal, "--goal")
-        if point is not None and target.size == 2:  # the point alone: the rest of the vector is not read
-            full = np.zeros(layout["dim"])
-            part = Goal(full, tuple(fields) or None, point).part(layout)["fields"][0]
-            full[part["start"]:part["stop"]] = target
+        part = Goal(np.zeros(layout["dim"]), tuple(fields) or None, point).part(layout)["fields"]
+        if target.size != layout["dim"] and target.size == sum(f["stop"] - f["start"] for f in part):
+            full, start = np.zeros(layout["dim"]), 0  # the part alone: the rest of the vector is not read
+            for f in part:
+                full[f["start"]:f["stop"]] = target[start:start + f["stop"] - f["start"]]
+                start += f["stop"] - f["start"]
             target = full
     else:
         path = goal_data or run.data_path

@@ -138,7 +138,7 @@ DATA_OPT = typer.Option(None, help="File whose states table --state reads (defau
 STATE_OPT = typer.Option(None, "--state", help="The state: a row of --data's states table.")
 VECTOR_OPT = typer.Option(None, "--state-vector", help="The state as numbers (comma-separated or a .npy).")
 IMAGE_OPT = typer.Option(None, "--image", help="The state as a PNG image alone (no --verify).")
-GOAL_OPT = typer.Option(None, "--goal", help="The goal next state as numbers (with --goal-point: its x,y alone).")
+GOAL_OPT = typer.Option(None, "--goal", help="The goal next state as numbers (or only the part that counts).")
 GOAL_DATA_OPT = typer.Option(None, "--goal-data", help="File whose next_state --goal-row reads (default: the run's).")
 GOAL_ROW_OPT = typer.Option(None, "--goal-row", help="The goal: the next state of this row of --goal-data.")
 FIELD_OPT = typer.Option([], "--goal-field", help="A state field that counts (repeatable; default: all).")
@@ -176,7 +176,7 @@ def propose_command(
     answer = proposal_answer(run, target, props, inp.source, checked)
     picture = lambda: outcomes.proposal_picture(  # noqa: E731
         inp, props.actions, props.predicted, target.target, target.part(run.info.state_layout),
-        None if checked is None else checked["next_states"])
+        None if checked is None else checked["next_states"], target.tolerances(run.info.task).get("pos_cm"))
     for line in plan.write_outputs(answer, out, png, picture):
         console.print(line)
     if checked is not None:
@@ -218,7 +218,7 @@ def interpolate_command(
     answer = interpolation_answer(run, path, checked)
     picture = lambda: outcomes.proposal_picture(  # noqa: E731
         inp, path["actions"], path["predicted"], target.target, target.part(run.info.state_layout),
-        None if checked is None else checked["next_states"])
+        None if checked is None else checked["next_states"], target.tolerances(run.info.task).get("pos_cm"))
     for line in plan.write_outputs(answer, out, png, picture):
         console.print(line)
     if checked is not None:

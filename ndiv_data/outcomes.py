@@ -101,33 +101,46 @@ def verify(inp: StateInput, actions, device: str = "cpu") -> dict:
     return {"next_states": next_states, "cell_valid": cell, "outcome_valid": outcome, "valid": cell & outcome}
 
 
+GOAL_RGB, SIMULATED_RGB = (0, 0, 0), (20, 150, 40)
+DOT = 0.008  # radius (m) of a predicted or simulated point
+
+
 def proposal_picture(inp: StateInput, actions, predicted, goal, goal_layout: dict | None = None, simulated=None,
-                     size: int = 256) -> np.ndarray:
-    """The state enlarged to `size` px with the proposals as arrows (best first: red, then lighter),
-    each one's predicted next state (its points, as a line or a dot) and the goal (black: the fields of
-    `goal_layout`, a state_layout of the part that counts; default all); with `simulated`, the true
-    outcomes in green."""
+                     tolerance_cm: float | None = None, size: int = 384) -> np.ndarray:
+    """The state enlarged to `size` px with the proposals as arrows (the best red, then towards yellow),
+    each one's predicted next state in its colour (a dot per point, or a line for a chain), with
+    `simulated` the true outcomes in green, and the goal in black (the fields of `goal_layout`, a
+    state_layout of the part that counts; default all): a ring of the tolerance around a goal point."""
     task = inp.task_object()
     big = render.enlarge(inp.image, size)
     k = len(actions)
-    shades = np.array([[220, 40 + 150 * i // max(k - 1, 1), 40 + 150 * i // max(k - 1, 1)] for i in range(k)], np.uint8)
+    shades = np.array([[220, 30 + 170 * i // max(k - 1, 1), 30] for i in range(k)], np.uint8)
     if inp.state is not None:
         big = task.draw_actions(big, inp.state, np.asarray(actions), shades)
     layout, view = task.state_layout(), task.view_half()
 
-    def draw(vector, rgb, thickness, fields=layout["fields"]):
+    def draw(vector, rgb, fields, mark):
         for f in fields:
             if f["units"] != "m" or (f["stop"] - f["start"]) % 2:
                 continue
             px = render.world_to_pixel(np.asarray(vector[f["start"]:f["stop"]], np.float64).reshape(-1, 2), view, size)
             if len(px) > 1:
-                render.polyline(big, px, thickness, rgb)
+                render.polyline(big, px, 2 if mark == "goal" else 1, rgb)
+            elif mark == "goal":
+                render.ring(big, px[0], (tolerance_cm or 1.0) / 100.0, view, rgb, 2)
+            elif mark == "simulated":
+                render.ring(big, px[0], DOT, view, rgb, 2)
             else:
-                render.disc(big, px[0], 0.008, view, rgb)
+                render.disc(big, px[0], DOT, view, rgb)
 
-    for vec, rgb in zip(predicted, shades):
-        draw(vec, tuple(int(c) for c in rgb), 1)
+    for vec, rgb in list(zip(predicted, shades))[::-1]:  # the best drawn last, on top
+        draw(vec, tuple(int(c) for c in rgb), layout["fields"], "predicted")
     for vec in simulated if simulated is not None else []:
-        draw(vec, (20, 160, 40), 1)
-    draw(np.asarray(goal, np.float64), (0, 0, 0), 2, (goal_layout or layout)["fields"])
-    return big
+        draw(vec, SIMULATED_RGB, layout["fields"], "simulated")
+    draw(np.asarray(goal, np.float64), GOAL_RGB, (goal_layout or layout)["fields"], "goal")
+    lines = [("goal: black" + (", ring = tolerance" if tolerance_cm else "")) + "; arrows: proposals, red = best",
+             "dots: predicted outcomes" + ("; green rings: simulated" if simulated is not None else "")]
+    legend = np.full((16 * len(lines) + 6, size, 3), 255, np.uint8)
+    for i, line in enumerate(lines):
+        render.put_text(legend, line, (4, 14 + 16 * i), 0.4)
+    return np.concatenate([legend, big])

@@ -58,6 +58,12 @@ def disc(img: np.ndarray, center_px: np.ndarray, radius: float, view_half: float
     cv2.circle(img, (int(center_px[0]), int(center_px[1])), max(r, 1), rgb, -1, cv2.LINE_AA, SHIFT)
 
 
+def ring(img: np.ndarray, center_px: np.ndarray, radius: float, view_half: float, rgb, thickness: int = 1) -> None:
+    """A circle's outline of world radius `radius` (m)."""
+    r = int(round(radius / view_half * 0.5 * img.shape[0] * SCALE))
+    cv2.circle(img, (int(center_px[0]), int(center_px[1])), max(r, 1), rgb, thickness, cv2.LINE_AA, SHIFT)
+
+
 def polyline(img: np.ndarray, points_px: np.ndarray, thickness: int, rgb) -> None:
     cv2.polylines(img, [points_px.reshape(-1, 1, 2)], False, rgb, thickness, cv2.LINE_AA, SHIFT)
 

@@ -22,7 +22,8 @@ import numpy as np
 from ndiv_data.errors import NdivError
 from ndiv_data.io.atomic import write_text_atomic
 
-from ndiv_train.plan.propose import WEIGHT  # noqa: E402
+from ndiv_train.evaluation.planning import GOALS, SINGLE_STATE_GOALS  # noqa: E402
+from ndiv_train.plan.propose import SEPARATION, WEIGHT  # noqa: E402
 
 SHOWN = ("success@1", "success@k", "valid@1")
 
@@ -41,11 +42,12 @@ def main(argv=None) -> int:
     parser.add_argument("--sparse", type=Path, help="sparse file of the replay row (default: the runs' training file)")
     parser.add_argument("--reference", default="ndiv", help="the method whose F ranks random and replay")
     parser.add_argument("--out", type=Path, required=True, help="the JSON file to write")
-    parser.add_argument("--goals", type=int, default=20, help="goals per state")
+    parser.add_argument("--goals", type=int, help="goals per state (default: 20, or 200 with one test state)")
     parser.add_argument("--budgets", default="10,100,1000,10000", help="candidate budgets M")
     parser.add_argument("--k", type=int, default=5, help="proposals per goal")
     parser.add_argument("--states", type=int, help="test states to use (default: all)")
     parser.add_argument("--weight", type=float, default=WEIGHT, help="weight of D's standardised score in the ranking")
+    parser.add_argument("--separation", type=float, default=SEPARATION, help="least distance between proposals")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch and Warp device")
     args = parser.parse_args(argv)
@@ -77,8 +79,9 @@ def main(argv=None) -> int:
 
         budgets = tuple(int(b) for b in args.budgets.split(","))
         t0 = time.time()
+        goals = args.goals or (SINGLE_STATE_GOALS if len(truth.states) == 1 else GOALS)
         result = evaluate_planning(truth, runs, runs[args.reference], train.actions, simulate, outcome_valid,
-                                   goals=args.goals, budgets=budgets, k=args.k, seed=args.seed,
+                                   goals=goals, budgets=budgets, k=args.k, seed=args.seed, separation=args.separation,
                                    weight=args.weight)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}

@@ -247,4 +247,20 @@ def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path)
     path = tmp_path / "planning-roller.json"
     path.write_text(json.dumps(data))
     text = "\n".join(planning_markdown([path]))
-    assert "tolerance 2 cm and 10 deg" in text and "| ndiv | 0.600 ± 0.141 / 0.800 ± 0.000 | 1.000 ± 0.000 |" in text
+    assert "tolerance 2 cm and 10 deg" in text and "| ndiv | 0.600 ± 0.141 / 0.800 ± 0.000 |" in text
+    assert "| ndiv | 1.000 / 1.000 |" in text
+
+
+def test_a_goal_may_give_only_the_part_that_counts():
+    from types import SimpleNamespace
+
+    from ndiv_cli.plan import goal_of
+
+    roller = SimpleNamespace(info=SimpleNamespace(state_layout=ROLLER, task="roller"))
+    goal = goal_of(roller, "0.15,0.05", None, None, ["position"], None, None, 4.0)
+    assert goal.target.tolist() == [0.15, 0.05, 0.0] and goal.fields == ("position",)
+    assert goal.tolerances("roller") == {"pos_cm": 2.0, "angle_deg": 4.0}
+    chain = SimpleNamespace(info=SimpleNamespace(state_layout=CHAIN, task="rope"))
+    assert goal_of(chain, "0.3,0.4", None, None, [], 2, None, None).target.tolist() == [0, 0, 0, 0, 0.3, 0.4, 0, 0]
+    with pytest.raises(NdivError, match="the goal has 3 numbers; this task's next state has 8"):
+        goal_of(chain, "0.3,0.4,0.5", None, None, [], 2, None, None)

@@ -27,7 +27,8 @@ from ndiv_train.plan.goals import Goal, goal_distance
 from ndiv_train.plan.propose import SEPARATION, WEIGHT, Candidates, draw_candidates, pick, score_actions
 
 BUDGETS = (10, 100, 1000, 10000)
-GOALS = 20
+GOALS = 20  # per test state
+SINGLE_STATE_GOALS = 200  # for a task with one test state (ball)
 K = 5
 REFERENCE_ROWS = ("random", "replay", "oracle")
 

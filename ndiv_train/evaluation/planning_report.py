@@ -69,16 +69,21 @@ def planning_markdown(paths) -> list[str]:
         tol = " and ".join(f"{data['tolerance'][key]:g} {unit}" for key, unit in units if key in data["tolerance"])
         out += [f"## {data['task']}", "",
                 f"{data['num_states']} states x {data['goals_per_state']} goals, k = {k}, tolerance {tol}, "
-                f"plausibility weight {data.get('weight', 0):g}; cells: success@1 / success@{k}; last column: "
-                f"every one of the k valid, at M = {max(data['budgets']):,}", ""]
+                f"plausibility weight {data.get('weight', 0):g}; success@1 / success@{k}:", ""]
         budgets = list(map(str, data["budgets"]))
-        out += ["| row | " + " | ".join(f"M = {int(m):,}" for m in budgets) + f" | all valid@{k} |",
-                "|---" * (len(budgets) + 2) + "|"]
-        for row in [r for r in ORDER if r in rows] + sorted(r for r in rows if r not in ORDER):
+        head = "| row | " + " | ".join(f"M = {int(m):,}" for m in budgets) + " |"
+        names = [r for r in ORDER if r in rows] + sorted(r for r in rows if r not in ORDER)
+        out += [head, "|---" * (len(budgets) + 1) + "|"]
+        for row in names:
             cells = [f"{_cell(_stats(rows[row], m, 'success@1'))} / {_cell(_stats(rows[row], m, 'success@k'))}"
                      for m in budgets]
-            valid = _cell(_stats(rows[row], budgets[-1], "all_valid@k"))
-            out.append(f"| {row} | " + " | ".join(cells) + f" | {valid} |")
+            out.append(f"| {row} | " + " | ".join(cells) + " |")
+        out += ["", f"How often the first proposal is valid / every one of the {k} is (means over seeds):", "",
+                head, "|---" * (len(budgets) + 1) + "|"]
+        for row in names:
+            cells = [f"{_stats(rows[row], m, 'valid@1')[0]:.3f} / {_stats(rows[row], m, 'all_valid@k')[0]:.3f}"
+                     for m in budgets]
+            out.append(f"| {row} | " + " | ".join(cells) + " |")
         out.append("")
         out += [f"- {line}" for line in planning_claims(data)] + [""]
     return out
