@@ -121,7 +121,7 @@ def report_command(
 
 
 def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row, goal_field, goal_point,
-               tol_cm, tol_deg, m, k, seed, separation, device):
+               tol_cm, tol_deg, m, k, seed, separation, search, device):
     from ndiv_cli import plan
     from ndiv_train.plan import propose
     from ndiv_train.sample import load_run
@@ -130,7 +130,8 @@ def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_
     inp = plan.state_input(run, data, state, state_vector, image)
     target = plan.goal_of(run, goal, goal_data, goal_row, goal_field, goal_point, tol_cm, tol_deg)
     state_vec = inp.state if inp.state is not None else np.zeros(run.info.state_dim, np.float32)
-    return run, inp, target, propose(run, state_vec, inp.image, target, m=m, k=k, rng=seed, separation=separation)
+    return run, inp, target, propose(run, state_vec, inp.image, target, m=m, k=k, rng=seed, separation=separation,
+                                     search=search)
 
 
 RUN_OPT = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`.")
@@ -144,6 +145,7 @@ GOAL_ROW_OPT = typer.Option(None, "--goal-row", help="The goal: the next state o
 FIELD_OPT = typer.Option([], "--goal-field", help="A state field that counts (repeatable; default: all).")
 POINT_OPT = typer.Option(None, "--goal-point", help="One point of the point fields that counts (rope: 0-39).")
 TOL_CM_OPT = typer.Option(None, "--tol-cm", help="Position tolerance, cm (default: specs/evaluation.md, 8).")
+SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for the M candidates; sample: draw them.")
 TOL_DEG_OPT = typer.Option(None, "--tol-deg", help="Angle tolerance, degrees (default: specs/evaluation.md, 8).")
 
 
@@ -158,6 +160,7 @@ def propose_command(
     k: int = typer.Option(5, "-k", "--top", help="Proposals to return."),
     separation: float = typer.Option(0.1, help="Least distance between two proposals (normalised action box)."),
     seed: int = typer.Option(0, help="Seed of the latents."),
+    search: str = SEARCH_OPT,
     verify: bool = typer.Option(False, "--verify", help="Run the proposals through the task's simulator."),
     out: Optional[Path] = typer.Option(None, help="JSON file to write (default: standard output)."),
     png: Optional[Path] = typer.Option(None, help="PNG of the state with the proposals and their outcomes."),
@@ -171,7 +174,7 @@ def propose_command(
     from ndiv_train.plan.answer import proposal_answer
 
     run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
-                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, device)
+                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, search, device)
     checked = outcomes.verify(inp, props.actions, device) if verify else None
     answer = proposal_answer(run, target, props, inp.source, checked)
     picture = lambda: outcomes.proposal_picture(  # noqa: E731
@@ -195,6 +198,7 @@ def interpolate_command(
     k: int = typer.Option(5, "-k", "--top", help="Proposals to draw the two ends from."),
     separation: float = typer.Option(0.1, help="Least distance between two proposals (normalised action box)."),
     seed: int = typer.Option(0, help="Seed of the latents."),
+    search: str = SEARCH_OPT,
     from_: int = typer.Option(1, "--from", help="The path's start: proposal rank (1 = best)."),
     to: int = typer.Option(2, "--to", help="The path's end: proposal rank."),
     steps: int = typer.Option(9, help="Points on the path, both ends included."),
@@ -211,7 +215,7 @@ def interpolate_command(
     from ndiv_train.plan.answer import interpolation_answer
 
     run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
-                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, device)
+                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, search, device)
     state_vec = inp.state if inp.state is not None else np.zeros(run.info.state_dim, np.float32)
     path = interpolate(run, state_vec, inp.image, props, from_ - 1, to - 1, steps)
     checked = outcomes.verify(inp, path["actions"], device) if verify else None

@@ -45,6 +45,7 @@ def main(argv=None) -> int:
     parser.add_argument("--goals", type=int, help="goals per state (default: 20, or 200 with one test state)")
     parser.add_argument("--budgets", default="10,100,1000,10000", help="candidate budgets M")
     parser.add_argument("--k", type=int, default=5, help="proposals per goal")
+    parser.add_argument("--search-budgets", default="100,1000", help="budgets of the latent-search rows ('' for none)")
     parser.add_argument("--states", type=int, help="test states to use (default: all)")
     parser.add_argument("--weight", type=float, default=WEIGHT, help="weight of D's standardised score in the ranking")
     parser.add_argument("--separation", type=float, default=SEPARATION, help="least distance between proposals")
@@ -82,6 +83,7 @@ def main(argv=None) -> int:
         goals = args.goals or (SINGLE_STATE_GOALS if len(truth.states) == 1 else GOALS)
         result = evaluate_planning(truth, runs, runs[args.reference], train.actions, simulate, outcome_valid,
                                    goals=goals, budgets=budgets, k=args.k, seed=args.seed, separation=args.separation,
+                                   search_budgets=tuple(int(b) for b in args.search_budgets.split(",") if b),
                                    weight=args.weight)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}

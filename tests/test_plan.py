@@ -174,7 +174,7 @@ def test_an_image_alone_proposes_but_cannot_be_verified(ball_run, ball_dir, tmp_
 class PerfectRun:
     """A 'run' whose G draws valid actions from the hidden set and whose F is the simulator itself."""
 
-    sampling_noise = 0.0
+    sampling_noise, latent_prior = 0.0, "uniform"
     config = type("Config", (), {"latent_dim": 2})
 
     def __init__(self, truth, simulate):
@@ -213,9 +213,11 @@ def test_planning_scores_what_a_perfect_model_reaches(ball_dir):
     perfect = PerfectRun(truth, simulate)
     budgets = (10, 100, 400)
     result = planning.evaluate_planning(truth, {"perfect": [perfect]}, [perfect], truth.states[0].actions[:300],
-                                        simulate, ok, goals=12, budgets=budgets, k=3, seed=1)
+                                        simulate, ok, goals=12, budgets=budgets, k=3, seed=1, search_budgets=(10, 100))
     rows = result["rows"]
-    assert set(rows) == {"perfect", "random", "replay", "oracle"} and result["tolerance"] == {"pos_cm": 2.0}
+    assert set(rows) == {"perfect", "perfect+search", "random", "replay", "oracle"}
+    assert result["tolerance"] == {"pos_cm": 2.0} and set(rows["perfect+search"][0]) == {"10", "100"}
+    assert rows["perfect+search"][0]["100"]["valid@1"] == 1.0  # the search decodes valid actions only
     # F is the simulator and every action valid: the first proposal reaches the goal exactly when the
     # best candidate's predicted distance is within tolerance (counted here independently)
     state = truth.states[0]

@@ -25,7 +25,7 @@ def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     assert (tmp_path / "report" / "fig2_ball.png").exists() and (tmp_path / "report" / "fig3_ball.png").exists()
     assert "planning ball" in labels and "# Planning" in (tmp_path / "report" / "table1.md").read_text()
     planning = json.loads((tmp_path / "report" / "table1.json").read_text())["planning"]["ball"]
-    assert set(planning["rows"]) == {"gan", "ndiv", "random", "replay", "oracle"}
+    assert set(planning["rows"]) == {"gan", "ndiv", "gan+search", "ndiv+search", "random", "replay", "oracle"}
     # a second call finds everything done: no generate, fit work or evaluation is repeated
     again = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
     assert again.returncode == 0, again.stderr

@@ -24,13 +24,16 @@ import numpy as np
 
 from ndiv_train.evaluation.truth import Truth
 from ndiv_train.plan.goals import Goal, goal_distance
-from ndiv_train.plan.propose import SEPARATION, WEIGHT, Candidates, draw_candidates, pick, score_actions
+from ndiv_train.plan.propose import (SEPARATION, WEIGHT, Candidates, draw_candidates, pick, score_actions,
+                                     search_candidates)
 
 BUDGETS = (10, 100, 1000, 10000)
 GOALS = 20  # per test state
 SINGLE_STATE_GOALS = 200  # for a task with one test state (ball)
 K = 5
 REFERENCE_ROWS = ("random", "replay", "oracle")
+SEARCH_BUDGETS = (100, 1000)  # budgets of the latent-search rows (one search per goal: 10,000 costs too much)
+SEARCH_SUFFIX = "+search"
 
 
 def draw_goals(truth: Truth, state, outcome_valid, count: int, rng) -> np.ndarray:
@@ -84,6 +87,33 @@ def _simulate_picks(truth, state, cands, picks, goals, layout, simulate, outcome
     return ratios, valid
 
 
+def _search(truth, state, run, goals, layout, simulate, outcome_valid, budgets, k, separation, weight, rng) -> dict:
+    """{M: scores} of the latent search (plan/propose.py, search_candidates): one search per goal and M."""
+    out = {}
+    for m in budgets:
+        picked, actions = [], []
+        for goal in goals:
+            cands = search_candidates(run, state.state, state.image, goal, m, rng, weight=weight)
+            ratio = goal_distance(layout, truth.task, goal, cands.predicted)["ratio"]
+            idx = pick(ratio, cands.normalized, k, separation, cands.score(), weight)
+            picked.append(len(idx))
+            actions.append(truth.denormalize(cands.normalized[idx]))
+        acts = np.concatenate(actions)
+        nxt = np.asarray(simulate(state.state, acts), np.float64)
+        valid = (state.region.component(acts) >= 0) & np.asarray(outcome_valid(state.state, acts, nxt), bool)
+        s1, sk, av, v1 = [], [], [], []
+        for g, (goal, lo) in enumerate(zip(goals, np.cumsum([0] + picked[:-1]))):
+            sl = slice(lo, lo + picked[g])
+            hit = valid[sl] & (goal_distance(layout, truth.task, goal, nxt[sl])["ratio"] <= 1.0)
+            s1.append(bool(hit[0]))
+            sk.append(bool(hit.any()))
+            av.append(bool(valid[sl].all()))
+            v1.append(bool(valid[sl][0]))
+        out[m] = {"success@1": float(np.mean(s1)), "success@k": float(np.mean(sk)), "all_valid@k": float(np.mean(av)),
+                  "valid@1": float(np.mean(v1))}
+    return out
+
+
 def _oracle(truth, state, goals, layout, outcome_valid, budgets, k, separation) -> dict:
     m_max = len(state.oracle_actions)
     actions = truth.denormalize(state.oracle_actions)
@@ -102,7 +132,7 @@ def _oracle(truth, state, goals, layout, outcome_valid, budgets, k, separation) 
 def evaluate_planning(truth: Truth, runs: dict, reference_runs: list, replay_actions: np.ndarray, simulate,
                       outcome_valid, goals: int = GOALS, budgets=BUDGETS, k: int = K,
                       separation: float = SEPARATION, seed: int = 0, tolerance: dict | None = None,
-                      weight: float = WEIGHT, progress=None) -> dict:
+                      weight: float = WEIGHT, search_budgets=SEARCH_BUDGETS, progress=None) -> dict:
     """{"rows": {name: [per-run {M: scores}]}} over the truth's states (scores averaged over states and
     goals). runs: name -> list of TrainedRun (one per seed); reference_runs: the runs whose F ranks the
     random and replay rows (one per seed)."""
@@ -111,6 +141,7 @@ def evaluate_planning(truth: Truth, runs: dict, reference_runs: list, replay_act
     m_max = max(budgets)
     per = {name: [[] for _ in rs] for name, rs in runs.items()}
     per |= {name: [[] for _ in reference_runs] for name in ("random", "replay")} | {"oracle": [[]]}
+    searched = {f"{name}{SEARCH_SUFFIX}": [[] for _ in rs] for name, rs in runs.items()} if search_budgets else {}
     for s, state in enumerate(truth.states):
         rng = np.random.default_rng([seed, s])
         rows = draw_goals(truth, state, outcome_valid, goals, rng)
@@ -129,10 +160,16 @@ def evaluate_planning(truth: Truth, runs: dict, reference_runs: list, replay_act
             picks = _picks(layout, truth.task, goal_list, cands, budgets, k, separation, weight)
             ratios, valid = _simulate_picks(truth, state, cands, picks, goal_list, layout, simulate, outcome_valid)
             per[name][i].append(_score(picks, ratios, valid, budgets, len(goal_list)))
+            if given is None and search_budgets:
+                searched[f"{name}{SEARCH_SUFFIX}"][i].append(_search(
+                    truth, state, run, goal_list, layout, simulate, outcome_valid, search_budgets, k, separation,
+                    weight, np.random.default_rng([seed, s, 4])))
             if progress:
                 progress(1)
     rows = {name: [_mean_over_states(states, budgets) for states in seeds] for name, seeds in per.items()}
-    return {"rows": rows, "budgets": list(budgets), "k": k, "goals_per_state": goals, "separation": separation,
+    rows |= {name: [_mean_over_states(states, search_budgets) for states in seeds] for name, seeds in searched.items()}
+    return {"rows": rows, "budgets": list(budgets), "search_budgets": list(search_budgets), "k": k,
+            "goals_per_state": goals, "separation": separation,
             "weight": weight,
             "num_states": len(truth.states), "seed": seed,
             "tolerance": Goal(truth.states[0].state, tolerance=tolerance).tolerances(truth.task),

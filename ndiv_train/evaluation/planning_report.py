@@ -10,7 +10,7 @@ import numpy as np
 
 from ndiv_data.errors import NdivError
 
-ORDER = ("vae", "gan", "ndiv", "random", "replay", "oracle")
+ORDER = ("vae", "vae+search", "gan", "gan+search", "ndiv", "ndiv+search", "random", "replay", "oracle")
 BASELINES = ("vae", "gan")
 ORACLE_GAP = 0.15  # success@k within this of the oracle's counts as near the ceiling (issue target)
 
@@ -25,34 +25,42 @@ def read_planning(path) -> dict:
     return data
 
 
-def _stats(seeds: list[dict], m: str, key: str) -> tuple[float, float | None]:
+def _stats(seeds: list[dict], m: str, key: str) -> tuple[float, float | None] | None:
+    """(mean, std over seeds) of one score at budget m; None where the row has no such budget."""
+    if m not in seeds[0]:
+        return None
     v = [s[m][key] for s in seeds]
     return float(np.mean(v)), (float(np.std(v, ddof=1)) if len(v) > 1 else None)
 
 
 def _cell(stat) -> str:
+    if stat is None:
+        return "–"
     mean, std = stat
     return f"{mean:.3f}" if std is None else f"{mean:.3f} ± {std:.3f}"
 
 
 def planning_claims(data: dict) -> list[str]:
-    """ndiv against the strongest other row and the oracle, per budget, on success@1 and success@k."""
+    """ndiv (each of its rows) against the strongest row of another method or reference at each budget,
+    on success@1 and success@k, and its gap to the oracle."""
     rows, k = data["rows"], data["k"]
-    if "ndiv" not in rows:
-        return []
     out = []
-    for m in map(str, data["budgets"]):
-        parts = []
-        for key, label in (("success@1", "success@1"), ("success@k", f"success@{k}")):
-            mine = _stats(rows["ndiv"], m, key)[0]
-            others = {r: _stats(rows[r], m, key)[0] for r in rows if r not in ("ndiv", "oracle")}
-            best = max(others, key=others.get)
-            verdict = "ahead of" if mine > others[best] else "NOT ahead of"
-            parts.append(f"{label} {mine:.3f} {verdict} the best other row ({best} {others[best]:.3f})")
-        gap = _stats(rows["oracle"], m, "success@k")[0] - _stats(rows["ndiv"], m, "success@k")[0]
-        near = "within" if gap <= ORACLE_GAP else "NOT within"
-        parts.append(f"{near} {ORACLE_GAP} of the oracle on success@{k} (gap {gap:.3f})")
-        out.append(f"M = {int(m):,}: ndiv " + "; ".join(parts))
+    for ours in [r for r in ("ndiv", "ndiv+search") if r in rows]:
+        for m in map(str, data["budgets"]):
+            if _stats(rows[ours], m, "success@1") is None:
+                continue
+            parts = []
+            for key, label in (("success@1", "success@1"), ("success@k", f"success@{k}")):
+                mine = _stats(rows[ours], m, key)[0]
+                others = {r: _stats(rows[r], m, key)[0] for r in rows
+                          if not r.startswith("ndiv") and r != "oracle" and _stats(rows[r], m, key) is not None}
+                best = max(others, key=others.get)
+                verdict = "ahead of" if mine > others[best] else "NOT ahead of"
+                parts.append(f"{label} {mine:.3f} {verdict} the best other row ({best} {others[best]:.3f})")
+            gap = _stats(rows["oracle"], m, "success@k")[0] - _stats(rows[ours], m, "success@k")[0]
+            near = "within" if gap <= ORACLE_GAP else "NOT within"
+            parts.append(f"{near} {ORACLE_GAP} of the oracle on success@{k} (gap {gap:.3f})")
+            out.append(f"M = {int(m):,}: {ours} " + "; ".join(parts))
     return out
 
 
@@ -61,7 +69,9 @@ def planning_markdown(paths) -> list[str]:
     out = ["# Planning (action proposals for a goal)", "",
            "Protocol: specs/evaluation.md, section 8. Per held-out state, goals drawn from the truth's valid outcomes; "
            "each row's k proposals of M candidates simulated; a success is a valid action whose outcome lies within "
-           "the tolerance. Mean ± std over seeds (`oracle` has one draw).", ""]
+           "the tolerance. Rows ROW+search find their M candidates by the latent search (one search per goal; "
+           "budgets up to 1,000), the others draw them once per state. Mean ± std over seeds (`oracle` has one draw).",
+           ""]
     for path in paths:
         data = read_planning(path)
         rows, k = data["rows"], data["k"]
@@ -75,13 +85,15 @@ def planning_markdown(paths) -> list[str]:
         names = [r for r in ORDER if r in rows] + sorted(r for r in rows if r not in ORDER)
         out += [head, "|---" * (len(budgets) + 1) + "|"]
         for row in names:
-            cells = [f"{_cell(_stats(rows[row], m, 'success@1'))} / {_cell(_stats(rows[row], m, 'success@k'))}"
+            cells = ["–" if _stats(rows[row], m, "success@1") is None else
+                     f"{_cell(_stats(rows[row], m, 'success@1'))} / {_cell(_stats(rows[row], m, 'success@k'))}"
                      for m in budgets]
             out.append(f"| {row} | " + " | ".join(cells) + " |")
         out += ["", f"How often the first proposal is valid / every one of the {k} is (means over seeds):", "",
                 head, "|---" * (len(budgets) + 1) + "|"]
         for row in names:
-            cells = [f"{_stats(rows[row], m, 'valid@1')[0]:.3f} / {_stats(rows[row], m, 'all_valid@k')[0]:.3f}"
+            cells = ["–" if _stats(rows[row], m, "valid@1") is None else
+                     f"{_stats(rows[row], m, 'valid@1')[0]:.3f} / {_stats(rows[row], m, 'all_valid@k')[0]:.3f}"
                      for m in budgets]
             out.append(f"| {row} | " + " | ".join(cells) + " |")
         out.append("")

@@ -7,13 +7,15 @@
     best = propose(run, states[0], images[0], Goal(target, fields=("position",)), m=1000, k=5)
     best.actions          # (k, A) physical units, best first; best.predicted: F's next states
 
-G draws m candidate actions at the state, F predicts each one's next state, and the candidates are
+G decodes m candidate actions at the state, F predicts each one's next state, and the candidates are
 ranked by their predicted distance to the goal (goals.py: distance / tolerance) and their plausibility:
 the key is ratio - weight * plausibility, where plausibility is D's score (where the run has a
 discriminator) minus G's latent stretch at the candidate (log |dG/dz|: large where G crosses from one
 mode to another, the gaps between valid cells), each standardised over the candidates. Of two candidates
-predicted equally near the goal, the one more like the training actions comes first.
-The k proposals are picked greedily down the ranking, each at least `separation` (normalised action
+predicted equally near the goal, the one more like the training actions comes first. By default the
+m candidates come from a search in G's latent space (search_candidates: each round draws around the
+best latents so far, so the budget is spent near the goal and on G's manifold of plausible actions);
+search = "sample" draws all m from the prior at once. The k proposals are picked greedily down the ranking, each at least `separation` (normalised action
 box [-1, 1]) from those already picked, so they are k different ways to the goal rather than k copies
 of one; when fewer than k candidates are that far apart, the nearest-ranked others fill the list.
 Everything here is the trainer's: it runs without Warp. Checking proposals in the simulator is
@@ -28,9 +30,12 @@ import numpy as np
 from ndiv_data.errors import NdivError
 from ndiv_train.plan.goals import Goal, goal_distance
 
+SEARCHES = ("latent", "sample")
 SEPARATION = 0.1  # the default least distance between two proposals, normalised action box
 WEIGHT = 0.15  # plausibility against the distance ratio (chosen on seen states: docs/planning.md)
 STEP = 1e-2  # the latent step of latent_stretch's finite differences
+ROUNDS = 4  # rounds of the latent search (search_candidates)
+SPREAD = 0.1  # its first round's spread around the best latents (U(0,1) units)
 
 
 @dataclass
@@ -100,6 +105,52 @@ def latent_stretch(run, states, images, z, eps, actions, h: float = STEP) -> np.
     return np.log(np.sqrt(sum((c ** 2).sum(-1) for c in columns)) + 1e-9)
 
 
+def concat(parts: list[Candidates]) -> Candidates:
+    """The candidates of several draws, in order."""
+    cat = lambda xs: None if xs[0] is None else np.concatenate(xs)  # noqa: E731
+    return Candidates(*(cat([getattr(c, f) for c in parts]) for f in
+                        ("normalized", "predicted", "plausibility", "z", "eps", "stretch")))
+
+
+def decode_candidates(run, state, image, z: np.ndarray, rng) -> Candidates:
+    """Candidates from given latents (m, latent): G's actions (the conditioning noise drawn from rng)."""
+    states, images = _one(state, image)
+    z = np.asarray(z, np.float32)[None]
+    eps = None
+    if run.sampling_noise > 0:
+        width = run.conditioning(states, images).shape[-1]
+        eps = rng.standard_normal((1, z.shape[1], width)).astype(np.float32)
+    normalized = run.sample_actions(states, images, z.shape[1], z=z, eps=eps)
+    cands = score_actions(run, state, image, normalized[0])
+    cands.z, cands.eps = z[0], None if eps is None else eps[0]
+    cands.stretch = latent_stretch(run, states, images, z, eps, normalized)
+    return cands
+
+
+def search_candidates(run, state, image, goal: Goal, m: int, rng=0, rounds: int = ROUNDS,
+                      weight: float = WEIGHT) -> Candidates:
+    """m candidates found by a search in G's latent space (the cross-entropy method): a quarter drawn from
+    the prior, then each round draws around the best tenth so far (ranked as pick() ranks them), with a
+    spread of SPREAD / round in the continuous latent dims (codes kept); all m candidates are returned."""
+    if m < 1:
+        raise NdivError(f"the candidate budget must be at least 1, got {m}")
+    rng = np.random.default_rng(rng)
+    rounds = max(1, min(rounds, m))
+    sizes = [m // rounds + (1 if r < m % rounds else 0) for r in range(rounds)]
+    layout, task, dims = run.info.state_layout, run.info.task, run.config.latent_dim
+    parts = [decode_candidates(run, state, image, run.draw_latents(1, sizes[0], rng)[0], rng)]
+    for r, size in enumerate(sizes[1:], start=1):
+        pool = concat(parts)
+        key = rank_key(goal_distance(layout, task, goal, pool.predicted)["ratio"], pool.score(), weight)
+        elite = pool.z[np.argsort(key, kind="stable")[: max(1, len(pool) // 10)]]
+        z = elite[rng.integers(0, len(elite), size)].copy()
+        z[:, :dims] += SPREAD / r * rng.standard_normal((size, dims))
+        if run.latent_prior == "uniform":
+            z[:, :dims] = np.clip(z[:, :dims], 0.0, 1.0)
+        parts.append(decode_candidates(run, state, image, z, rng))
+    return concat(parts)
+
+
 def score_actions(run, state, image, normalized) -> Candidates:
     """Candidates from given normalised actions (m, A): the training actions, uniform ones, any."""
     states, images = _one(state, image)
@@ -162,9 +213,16 @@ def propose_from(run, cands: Candidates, goal: Goal, k: int = 5, separation: flo
 
 
 def propose(run, state, image, goal: Goal, m: int = 1000, k: int = 5, rng=0, separation: float = SEPARATION,
-            weight: float = WEIGHT) -> Proposals:
-    """The k best diverse of m actions G samples at the state, by F's predicted distance to the goal."""
-    return propose_from(run, draw_candidates(run, state, image, m, rng), goal, k, separation, weight)
+            weight: float = WEIGHT, search: str = "latent") -> Proposals:
+    """The k best diverse of m actions G decodes at the state, by F's predicted distance to the goal:
+    found by the latent search (search = "latent", the default) or drawn from the prior ("sample")."""
+    if search not in SEARCHES:
+        raise NdivError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
+    if search == "latent":
+        cands = search_candidates(run, state, image, goal.check(run.info.state_layout), m, rng, weight=weight)
+    else:
+        cands = draw_candidates(run, state, image, m, rng)
+    return propose_from(run, cands, goal, k, separation, weight)
 
 
 def interpolate(run, state, image, a: Proposals, i: int, j: int, steps: int = 9) -> dict:
