@@ -161,7 +161,7 @@ def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
                 evaluate_argv(run, data / "dense_seen.h5", seen, cfg), threads_env(threads))
 
 
-def planning(log: Log, out: Path, data: Path, task_runs: list[tuple]) -> list[Path]:
+def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: int) -> list[Path]:
     """The planning evaluation of one task's runs (specs/evaluation.md, section 8), when an ndiv run
     ranks its references; skipped when its file is newer than every run's eval.json."""
     if not any(r[2] == "ndiv" for r in task_runs):
@@ -172,7 +172,7 @@ def planning(log: Log, out: Path, data: Path, task_runs: list[tuple]) -> list[Pa
         path.parent.mkdir(parents=True, exist_ok=True)
         log.run(f"planning {task_runs[0][0]}", [sys.executable, str(HERE / "evaluate_planning.py"), "--dense",
                                                  str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs],
-                                                 "--out", str(path)])
+                                                 "--out", str(path)], threads_env(threads))
     return [path]
 
 
@@ -210,14 +210,23 @@ def main(argv=None) -> int:
     folders = {task: generate(log, out, task, cfg) for task in tasks}
     runs = planned_runs(out, tasks, methods, seeds, {} if args.methods else cfg.get("extra_rows", {}))
     threads = max(1, (os.cpu_count() or 1) // args.jobs)
+    left = {task: sum(r[0] == task for r in runs) for task in tasks}
+    plans: dict = {}
+    lock = threading.Lock()
+
     def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
         fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)
         evaluate(log, folders[r[0]], r[1], cfg, threads)
+        with lock:
+            left[r[0]] -= 1
+            last = left[r[0]] == 0
+        if last:  # the task's last run: its planning evaluation, beside the next task's fits
+            plans[r[0]] = planning(log, out, folders[r[0]], [q for q in runs if q[0] == r[0]], threads)
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(fit_and_evaluate, runs))
     seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
-    plans = [p for task in tasks for p in planning(log, out, folders[task], [r for r in runs if r[0] == task])]
+    plans = [p for task in tasks for p in plans.get(task, [])]
     log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report"),
                        *[a for p in plans for a in ("--planning", str(p))]])
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)

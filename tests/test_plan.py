@@ -266,3 +266,20 @@ def test_a_goal_may_give_only_the_part_that_counts():
     assert goal_of(chain, "0.3,0.4", None, None, [], 2, None, None).target.tolist() == [0, 0, 0, 0, 0.3, 0.4, 0, 0]
     with pytest.raises(NdivError, match="the goal has 3 numbers; this task's next state has 8"):
         goal_of(chain, "0.3,0.4,0.5", None, None, [], 2, None, None)
+
+
+def test_the_latent_search_spends_exactly_m_candidates_on_gs_own_outputs(ball_run, ball_dir):
+    from ndiv_train.plan import search_candidates
+
+    states, images, _ = ball_run.load_states(ball_dir / "dense.h5", [0])
+    goal = Goal(states[0] + np.array([0.1, 0.05]))
+    a = search_candidates(ball_run, states[0], images[0], goal, 203, rng=4)
+    b = search_candidates(ball_run, states[0], images[0], goal, 203, rng=4)
+    assert len(a) == 203 and a.z.shape == (203, 3) and np.array_equal(a.normalized, b.normalized)
+    assert np.all((a.z >= 0) & (a.z <= 1))  # the uniform prior's cube
+    decoded = ball_run.sample_actions(states, images, 203, z=a.z[None])[0]  # every candidate is G(z) of its own z
+    assert np.allclose(decoded, a.normalized, atol=1e-5)
+    # the first round is the prior's own draw: the first 51 latents are those sampling draws with its stream
+    assert np.array_equal(a.z[:51], ball_run.draw_latents(1, 51, np.random.default_rng(4))[0])
+    with pytest.raises(NdivError, match="search must be one of latent, sample"):
+        propose(ball_run, states[0], images[0], goal, m=10, search="grid")

@@ -176,14 +176,17 @@ def pick(ratio: np.ndarray, normalized: np.ndarray, k: int, separation: float = 
     if weight < 0:
         raise NdivError(f"the plausibility weight must be >= 0, got {weight}")
     order = np.argsort(rank_key(ratio, plausibility, weight), kind="stable")
+    far = np.ones(len(order), bool)  # far enough from every proposal picked so far
     chosen: list[int] = []
-    for i in order:
-        if len(chosen) == k:
+    while len(chosen) < k:
+        left = order[far[order]]
+        if not len(left):
             break
-        if not chosen or np.min(np.linalg.norm(normalized[chosen] - normalized[i], axis=1)) >= separation:
-            chosen.append(int(i))
-    rest = [int(i) for i in order if int(i) not in set(chosen)]
-    return np.array(chosen + rest[: k - len(chosen)], np.int64)
+        chosen.append(int(left[0]))
+        far &= np.linalg.norm(normalized - normalized[left[0]], axis=1) >= separation
+        far[left[0]] = False
+    rest = order[~np.isin(order, chosen)]
+    return np.array(chosen + rest[: k - len(chosen)].tolist(), np.int64)
 
 
 @dataclass
