@@ -38,7 +38,7 @@ VARIANTS = {"ndiv+codes": ("ndiv", ["--set", "latent_codes=8"])}  # a latent wit
 # --preset none: the trainer's defaults with short fits.
 FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2", "dense_n": 20_000, "n_eval": None,
         "steps": None, "ae_steps": None, "resim_actions": 1000, "presets": True, "quick_configs": False,
-        "extra_rows": {"ball": "ndiv+codes"}}
+        "extra_rows": {"ball": "ndiv+codes"}, "planning": True}
 # The full run's extra rows, per task, when --methods is not given: ndiv+codes on ball only. Its rope and roller
 # presets are not tuned (no conditioning noise; on data without image-only states it was below ndiv on every
 # claim metric, docs/results.md), and their 6 fits would take the run past 3 hours; `--methods` adds them.
@@ -47,7 +47,8 @@ FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2"
 # scripts/quick/TASK-ROW.toml exists that file over the preset (what a short fit needs, with its figures).
 # ndiv first: the longest fit starts at once, the two baselines share the other core.
 QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10_000, "n_eval": None,
-         "steps": 5700, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True}
+         "steps": 5700, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True,
+         "planning": False}  # its planning evaluation (220 s for the three ball runs) would take make demo past 6 min
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 # Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at
 # 8,000 dense rows each (the same 40,000 samples per row as 4 x 10,000), and 20,000 states rendered without
@@ -194,10 +195,12 @@ def main(argv=None) -> int:
     parser.add_argument("--dense-n", type=int, help="dense rows per held-out state (half truth, half oracle); "
                                                     "default 20,000 on ball, 8,000 on rope and roller")
     parser.add_argument("--n-eval", type=int, help="samples per state and row (at most dense-n / 2)")
+    parser.add_argument("--planning", action=argparse.BooleanOptionalAction, default=None,
+                        help="the planning evaluation of every task (default: on, off with --quick)")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="fits in parallel")
     args = parser.parse_args(argv)
     cfg = dict(QUICK if args.quick else FULL, dense_n_set=args.dense_n is not None)
-    for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval"):
+    for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval", "planning"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
     out = args.out or Path("runs") / ("reproduce-quick" if args.quick else "reproduce")  # runs/ is git-ignored
@@ -220,7 +223,7 @@ def main(argv=None) -> int:
         with lock:
             left[r[0]] -= 1
             last = left[r[0]] == 0
-        if last:  # the task's last run: its planning evaluation, beside the next task's fits
+        if last and cfg["planning"]:  # the task's last run: its planning evaluation, beside the next task's fits
             plans[r[0]] = planning(log, out, folders[r[0]], [q for q in runs if q[0] == r[0]], threads)
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--quick", "--out", str(tmp_path),
             "--methods", "gan,ndiv", "--seeds", "0", "--steps", "15", "--ae-steps", "5", "--dense-n", "600",
-            "--n-eval", "300", "--jobs", "1"]
+            "--n-eval", "300", "--jobs", "1", "--planning"]
     done = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     log = json.loads((tmp_path / "reproduce.json").read_text())
