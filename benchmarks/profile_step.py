@@ -1,7 +1,8 @@
 """Where a stage-2 step of a preset goes: the GAN update (D then G), F's update, G's moving average,
 and inside the GAN update the ndiv loss with its backward, for each ndiv_kernel side by side.
 
-    .venv/bin/python benchmarks/profile_step.py [--data data/ball/sparse.h5] [--preset ball/ndiv] [--threads 1] [--compile]
+    .venv/bin/python benchmarks/profile_step.py [--data data/ball/sparse.h5] [--preset ball/ndiv] [--threads 1]
+        [--compile]
 
 The steps are train/steps.py's own, on the preset's nets (freshly initialised: a step's cost does not
 depend on the weights) and the file's cached features. Each part is the best of --repeats timed blocks
@@ -84,7 +85,8 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=50, help="steps per timed block")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--compile", action="store_true", help="also the fused kernel with G and D through torch.compile")
+    parser.add_argument("--compile", action="store_true",
+                        help="also the fused kernel with G and D through torch.compile")
     args = parser.parse_args(argv)
     if not args.data.exists():
         sys.exit(f"profile_step: error: no {args.data} (run `ndiv-data generate ball` first, or pass --data)")

@@ -166,9 +166,9 @@ def propose_command(
     png: Optional[Path] = typer.Option(None, help="PNG of the state with the proposals and their outcomes."),
     device: str = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify)."),
 ) -> None:
-    """Which actions, here, would get me there: the k best of M sampled actions by F's predicted distance
-    to the goal, k different ways (docs/planning.md). --verify simulates them and says which were valid
-    and reached the goal."""
+    """Which actions, here, would get me there: the k best of M candidate actions G decodes (found by a
+    search in its latent space), by F's predicted distance to the goal, k different ways
+    (docs/planning.md). --verify simulates them and says which were valid and reached the goal."""
     from ndiv_cli import plan
     from ndiv_data import outcomes
     from ndiv_train.plan.answer import proposal_answer

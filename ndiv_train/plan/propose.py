@@ -15,9 +15,10 @@ mode to another, the gaps between valid cells), each standardised over the candi
 predicted equally near the goal, the one more like the training actions comes first. By default the
 m candidates come from a search in G's latent space (search_candidates: each round draws around the
 best latents so far, so the budget is spent near the goal and on G's manifold of plausible actions);
-search = "sample" draws all m from the prior at once. The k proposals are picked greedily down the ranking, each at least `separation` (normalised action
-box [-1, 1]) from those already picked, so they are k different ways to the goal rather than k copies
-of one; when fewer than k candidates are that far apart, the nearest-ranked others fill the list.
+search = "sample" draws all m from the prior at once. The k proposals are picked greedily down the
+ranking, each at least `separation` (normalised action box [-1, 1]) from those already picked, so they
+are k different ways to the goal rather than k copies of one; when fewer than k candidates are that
+far apart, the nearest-ranked others fill the list.
 Everything here is the trainer's: it runs without Warp. Checking proposals in the simulator is
 `ndiv-train propose --verify` (the command composes this with ndiv_data's simulators).
 """
