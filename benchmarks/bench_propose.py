@@ -4,8 +4,8 @@ ranking) and their verification in the simulator, each the best of --repeats, me
     .venv/bin/python benchmarks/bench_propose.py --run runs/ball-ndiv-s0 --data data/ball/dense.h5 [--m 1000]
 
 The goal is the next state of the first dense row of the state (any goal costs the same). The first
-verification compiles Warp's kernels (cached afterwards) and is timed apart from the others. The target
-(the target): proposals in under 2 s for M = 1,000 on the CPU, the first model load excluded. The last
+verification compiles Warp's kernels (cached afterwards) and is timed apart from the others. The target:
+proposals in under 2 s for M = 1,000 on the CPU, the first model load excluded. The last
 line is one JSON object.
 """
 from __future__ import annotations
