@@ -229,9 +229,9 @@ def main(argv=None) -> int:
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(fit_and_evaluate, runs))
     seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
-    plans = [p for task in tasks for p in plans.get(task, [])]
+    planning_files = [p for task in tasks for p in plans.get(task, [])]
     log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report"),
-                       *[a for p in plans for a in ("--planning", str(p))]])
+                       *[a for p in planning_files for a in ("--planning", str(p))]])
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
     log.save()
     print(f"reproduction finished in {log.record['total_seconds']} s: {out / 'report' / 'table1.md'}")

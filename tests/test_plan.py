@@ -233,7 +233,7 @@ def test_planning_scores_what_a_perfect_model_reaches(ball_dir):
 
 
 def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path):
-    from ndiv_train.evaluation.planning_report import planning_claims, planning_markdown
+    from ndiv_train.evaluation.planning_report import planning_claims, planning_markdown, read_planning
 
     def seed(s1, sk):
         return {"100": {"success@1": s1, "success@k": sk, "all_valid@k": 1.0, "valid@1": 1.0}}
@@ -248,7 +248,7 @@ def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path)
     assert "NOT within 0.15 of the oracle on success@5 (gap 0.200)" in line
     path = tmp_path / "planning-roller.json"
     path.write_text(json.dumps(data))
-    text = "\n".join(planning_markdown([path]))
+    text = "\n".join(planning_markdown([read_planning(path)]))
     assert "tolerance 2 cm and 10 deg" in text and "| ndiv | 0.600 ± 0.141 / 0.800 ± 0.000 |" in text
     assert "| ndiv | 1.000 / 1.000 |" in text
 

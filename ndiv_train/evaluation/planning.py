@@ -73,44 +73,44 @@ def _score(picks: dict, ratios: np.ndarray, valid: np.ndarray, budgets, n_goals:
     return out
 
 
+def _valid(state, actions: np.ndarray, next_states: np.ndarray, outcome_valid) -> np.ndarray:
+    """(n,) bool: physical actions in a valid cell of the state and their outcomes within the limits."""
+    cell = state.region.component(actions) >= 0
+    return cell & np.asarray(outcome_valid(state.state, actions, next_states), bool)
+
+
 def _simulate_picks(truth, state, cands, picks, goals, layout, simulate, outcome_valid):
     """The true ratio to every goal (G, C) and validity (C,) of the picked candidates (others: unused)."""
     used = np.unique(np.concatenate(list(picks.values())))
     actions = truth.denormalize(cands.normalized[used])
     nxt = np.asarray(simulate(state.state, actions), np.float64)
-    valid_used = (state.region.component(actions) >= 0) & np.asarray(outcome_valid(state.state, actions, nxt), bool)
     ratios = np.full((len(goals), len(cands)), np.inf)
     valid = np.zeros(len(cands), bool)
-    valid[used] = valid_used
+    valid[used] = _valid(state, actions, nxt, outcome_valid)
     for g, goal in enumerate(goals):
         ratios[g, used] = goal_distance(layout, truth.task, goal, nxt)["ratio"]
     return ratios, valid
 
 
 def _search(truth, state, run, goals, layout, simulate, outcome_valid, budgets, k, separation, weight, rng) -> dict:
-    """{M: scores} of the latent search (plan/propose.py, search_candidates): one search per goal and M."""
+    """{M: scores} of the latent search (plan/propose.py, search_candidates): one search per goal and M,
+    every goal's proposals simulated in one call and scored by _score (each goal's own proposals only)."""
     out = {}
     for m in budgets:
-        picked, actions = [], []
-        for goal in goals:
+        actions, picks = [], {}
+        for g, goal in enumerate(goals):
             cands = search_candidates(run, state.state, state.image, goal, m, rng, weight=weight)
             ratio = goal_distance(layout, truth.task, goal, cands.predicted)["ratio"]
             idx = pick(ratio, cands.normalized, k, separation, cands.score(), weight)
-            picked.append(len(idx))
+            start = sum(len(a) for a in actions)
+            picks[m, g] = np.arange(start, start + len(idx))
             actions.append(truth.denormalize(cands.normalized[idx]))
         acts = np.concatenate(actions)
         nxt = np.asarray(simulate(state.state, acts), np.float64)
-        valid = (state.region.component(acts) >= 0) & np.asarray(outcome_valid(state.state, acts, nxt), bool)
-        s1, sk, av, v1 = [], [], [], []
-        for g, (goal, lo) in enumerate(zip(goals, np.cumsum([0] + picked[:-1]))):
-            sl = slice(lo, lo + picked[g])
-            hit = valid[sl] & (goal_distance(layout, truth.task, goal, nxt[sl])["ratio"] <= 1.0)
-            s1.append(bool(hit[0]))
-            sk.append(bool(hit.any()))
-            av.append(bool(valid[sl].all()))
-            v1.append(bool(valid[sl][0]))
-        out[m] = {"success@1": float(np.mean(s1)), "success@k": float(np.mean(sk)), "all_valid@k": float(np.mean(av)),
-                  "valid@1": float(np.mean(v1))}
+        ratios = np.full((len(goals), len(acts)), np.inf)
+        for g, goal in enumerate(goals):
+            ratios[g, picks[m, g]] = goal_distance(layout, truth.task, goal, nxt[picks[m, g]])["ratio"]
+        out |= _score(picks, ratios, _valid(state, acts, nxt, outcome_valid), [m], len(goals))
     return out
 
 
@@ -118,7 +118,7 @@ def _oracle(truth, state, goals, layout, outcome_valid, budgets, k, separation) 
     m_max = len(state.oracle_actions)
     actions = truth.denormalize(state.oracle_actions)
     nxt = state.oracle_next
-    valid = (state.region.component(actions) >= 0) & np.asarray(outcome_valid(state.state, actions, nxt), bool)
+    valid = _valid(state, actions, nxt, outcome_valid)
     cands = Candidates(state.oracle_actions.astype(np.float32), nxt, None)
     capped = [min(m, m_max) for m in budgets]
     picks = {}
@@ -145,7 +145,7 @@ def evaluate_planning(truth: Truth, runs: dict, reference_runs: list, replay_act
     for s, state in enumerate(truth.states):
         rng = np.random.default_rng([seed, s])
         rows = draw_goals(truth, state, outcome_valid, goals, rng)
-        goal_list = [Goal(truth.states[s].next_states[r], tolerance=tolerance) for r in rows]
+        goal_list = [Goal(state.next_states[r], tolerance=tolerance) for r in rows]
         per["oracle"][0].append(_oracle(truth, state, goal_list, layout, outcome_valid, budgets, k, separation))
         sources = [(name, i, run, None) for name, rs in runs.items() for i, run in enumerate(rs)]
         uniform = np.random.default_rng([seed, s, 1]).uniform(-1, 1, (m_max, truth.low.size))
@@ -169,8 +169,7 @@ def evaluate_planning(truth: Truth, runs: dict, reference_runs: list, replay_act
     rows = {name: [_mean_over_states(states, budgets) for states in seeds] for name, seeds in per.items()}
     rows |= {name: [_mean_over_states(states, search_budgets) for states in seeds] for name, seeds in searched.items()}
     return {"rows": rows, "budgets": list(budgets), "search_budgets": list(search_budgets), "k": k,
-            "goals_per_state": goals, "separation": separation,
-            "weight": weight,
+            "goals_per_state": goals, "separation": separation, "weight": weight,
             "num_states": len(truth.states), "seed": seed,
             "tolerance": Goal(truth.states[0].state, tolerance=tolerance).tolerances(truth.task),
             "runtime_s": round(time.time() - started, 1)}

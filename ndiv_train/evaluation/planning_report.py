@@ -64,16 +64,15 @@ def planning_claims(data: dict) -> list[str]:
     return out
 
 
-def planning_markdown(paths) -> list[str]:
-    """The report's planning section, one table per file (task)."""
+def planning_markdown(planning: list[dict]) -> list[str]:
+    """The report's planning section, one table per planning file (task), as read_planning reads it."""
     out = ["# Planning (action proposals for a goal)", "",
            "Protocol: specs/evaluation.md, section 8. Per held-out state, goals drawn from the truth's valid outcomes; "
            "each row's k proposals of M candidates simulated; a success is a valid action whose outcome lies within "
            "the tolerance. Rows ROW+search find their M candidates by the latent search (one search per goal; "
            "budgets up to 1,000), the others draw them once per state. Mean ± std over seeds (`oracle` has one draw).",
            ""]
-    for path in paths:
-        data = read_planning(path)
+    for data in planning:
         rows, k = data["rows"], data["k"]
         units = (("pos_cm", "cm"), ("angle_deg", "deg"))
         tol = " and ".join(f"{data['tolerance'][key]:g} {unit}" for key, unit in units if key in data["tolerance"])

@@ -230,8 +230,9 @@ def write_report(paths, out, figures: bool = True, planning=()) -> list[Path]:
     if planning:
         from ndiv_train.evaluation.planning_report import planning_markdown, read_planning
 
-        text += "\n" + "\n".join(planning_markdown(planning))
-        payload["planning"] = {read_planning(p)["task"]: read_planning(p) for p in planning}
+        plans = [read_planning(p) for p in planning]
+        text += "\n" + "\n".join(planning_markdown(plans))
+        payload["planning"] = {data["task"]: data for data in plans}
     write_text_atomic(written[0], text)
     write_csv(written[1], table, seen_table)
     write_text_atomic(written[2], json.dumps(payload, indent=1, sort_keys=True))

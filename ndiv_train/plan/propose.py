@@ -82,17 +82,7 @@ def draw_candidates(run, state, image, m: int, rng=0) -> Candidates:
     if m < 1:
         raise NdivError(f"the candidate budget must be at least 1, got {m}")
     rng = np.random.default_rng(rng)
-    states, images = _one(state, image)
-    z = run.draw_latents(1, m, rng)
-    eps = None
-    if run.sampling_noise > 0:
-        width = run.conditioning(states, images).shape[-1]
-        eps = rng.standard_normal((1, m, width)).astype(np.float32)
-    normalized = run.sample_actions(states, images, m, z=z, eps=eps)
-    cands = score_actions(run, state, image, normalized[0])
-    cands.z, cands.eps = z[0], None if eps is None else eps[0]
-    cands.stretch = latent_stretch(run, states, images, z, eps, normalized)
-    return cands
+    return decode_candidates(run, state, image, run.draw_latents(1, m, rng)[0], rng)
 
 
 def latent_stretch(run, states, images, z, eps, actions, h: float = STEP) -> np.ndarray:
