@@ -42,6 +42,21 @@ def state_input(run, data: Optional[Path], state: Optional[int], vector: Optiona
     return inp
 
 
+def state_vector(run, inp) -> np.ndarray:
+    """The state vector G and F are given: the input's, or zeros for an image alone (which state_input
+    accepts for conv-encoder runs only: they read the image, not the vector)."""
+    return inp.state if inp.state is not None else np.zeros(run.info.state_dim, np.float32)
+
+
+def picture(run, inp, goal, actions, predicted, checked) -> np.ndarray:
+    """The state with the actions, their predicted outcomes, the goal and (verified) the true outcomes."""
+    from ndiv_data import outcomes
+
+    return outcomes.proposal_picture(inp, actions, predicted, goal.target, goal.part(run.info.state_layout),
+                                     None if checked is None else checked["next_states"],
+                                     goal.tolerances(run.info.task).get("pos_cm"))
+
+
 def goal_of(run, goal: Optional[str], goal_data: Optional[Path], goal_row: Optional[int], fields: List[str],
             point: Optional[int], tol_cm: Optional[float], tol_deg: Optional[float]):
     """The goal: a next-state vector (--goal; with --goal-field or --goal-point, the numbers of that part

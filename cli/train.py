@@ -6,10 +6,10 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-import numpy as np
 import typer
 
 from ndiv_cli.common import console, new_app, run
+from ndiv_train.plan.propose import SEPARATION
 
 app = new_app("Train ndiv models on a sparse.h5 dataset and sample actions from trained runs.", "ndiv-train")
 
@@ -129,9 +129,9 @@ def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_
     run = load_run(run_dir, device=device)
     inp = plan.state_input(run, data, state, state_vector, image)
     target = plan.goal_of(run, goal, goal_data, goal_row, goal_field, goal_point, tol_cm, tol_deg)
-    state_vec = inp.state if inp.state is not None else np.zeros(run.info.state_dim, np.float32)
-    return run, inp, target, propose(run, state_vec, inp.image, target, m=m, k=k, rng=seed, separation=separation,
-                                     search=search)
+    props = propose(run, plan.state_vector(run, inp), inp.image, target, m=m, k=k, rng=seed, separation=separation,
+                    search=search)
+    return run, inp, target, props
 
 
 RUN_OPT = typer.Option(..., "--run", help="A run folder written by `ndiv-train fit`.")
@@ -145,8 +145,13 @@ GOAL_ROW_OPT = typer.Option(None, "--goal-row", help="The goal: the next state o
 FIELD_OPT = typer.Option([], "--goal-field", help="A state field that counts (repeatable; default: all).")
 POINT_OPT = typer.Option(None, "--goal-point", help="One point of the point fields that counts (rope: 0-39).")
 TOL_CM_OPT = typer.Option(None, "--tol-cm", help="Position tolerance, cm (default: specs/evaluation.md, 8).")
-SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for the M candidates; sample: draw them.")
 TOL_DEG_OPT = typer.Option(None, "--tol-deg", help="Angle tolerance, degrees (default: specs/evaluation.md, 8).")
+M_OPT = typer.Option(1000, "-m", "--candidates", help="Actions G samples (the budget M).")
+SEPARATION_OPT = typer.Option(SEPARATION, help="Least distance between two proposals (normalised action box).")
+SEED_OPT = typer.Option(0, help="Seed of the latents.")
+SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for the M candidates; sample: draw them.")
+OUT_OPT = typer.Option(None, help="JSON file to write (default: standard output).")
+DEVICE_OPT = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify).")
 
 
 @app.command("propose")
@@ -156,15 +161,12 @@ def propose_command(
     goal_data: Optional[Path] = GOAL_DATA_OPT, goal_row: Optional[int] = GOAL_ROW_OPT,
     goal_field: List[str] = FIELD_OPT, goal_point: Optional[int] = POINT_OPT,
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
-    m: int = typer.Option(1000, "-m", "--candidates", help="Actions G samples (the budget M)."),
-    k: int = typer.Option(5, "-k", "--top", help="Proposals to return."),
-    separation: float = typer.Option(0.1, help="Least distance between two proposals (normalised action box)."),
-    seed: int = typer.Option(0, help="Seed of the latents."),
-    search: str = SEARCH_OPT,
+    m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to return."),
+    separation: float = SEPARATION_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
     verify: bool = typer.Option(False, "--verify", help="Run the proposals through the task's simulator."),
-    out: Optional[Path] = typer.Option(None, help="JSON file to write (default: standard output)."),
+    out: Optional[Path] = OUT_OPT,
     png: Optional[Path] = typer.Option(None, help="PNG of the state with the proposals and their outcomes."),
-    device: str = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify)."),
+    device: str = DEVICE_OPT,
 ) -> None:
     """Which actions, here, would get me there: the k best of M candidate actions G decodes (found by a
     search in its latent space), by F's predicted distance to the goal, k different ways
@@ -177,9 +179,7 @@ def propose_command(
                                          goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, search, device)
     checked = outcomes.verify(inp, props.actions, device) if verify else None
     answer = proposal_answer(run, target, props, inp.source, checked)
-    picture = lambda: outcomes.proposal_picture(  # noqa: E731
-        inp, props.actions, props.predicted, target.target, target.part(run.info.state_layout),
-        None if checked is None else checked["next_states"], target.tolerances(run.info.task).get("pos_cm"))
+    picture = lambda: plan.picture(run, inp, target, props.actions, props.predicted, checked)  # noqa: E731
     for line in plan.write_outputs(answer, out, png, picture):
         console.print(line)
     if checked is not None:
@@ -194,18 +194,15 @@ def interpolate_command(
     goal_data: Optional[Path] = GOAL_DATA_OPT, goal_row: Optional[int] = GOAL_ROW_OPT,
     goal_field: List[str] = FIELD_OPT, goal_point: Optional[int] = POINT_OPT,
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
-    m: int = typer.Option(1000, "-m", "--candidates", help="Actions G samples (the budget M)."),
-    k: int = typer.Option(5, "-k", "--top", help="Proposals to draw the two ends from."),
-    separation: float = typer.Option(0.1, help="Least distance between two proposals (normalised action box)."),
-    seed: int = typer.Option(0, help="Seed of the latents."),
-    search: str = SEARCH_OPT,
+    m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to draw the two ends from."),
+    separation: float = SEPARATION_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
     from_: int = typer.Option(1, "--from", help="The path's start: proposal rank (1 = best)."),
     to: int = typer.Option(2, "--to", help="The path's end: proposal rank."),
     steps: int = typer.Option(9, help="Points on the path, both ends included."),
     verify: bool = typer.Option(False, "--verify", help="Run the path's actions through the simulator."),
-    out: Optional[Path] = typer.Option(None, help="JSON file to write (default: standard output)."),
+    out: Optional[Path] = OUT_OPT,
     png: Optional[Path] = typer.Option(None, help="PNG of the state with the path's actions and outcomes."),
-    device: str = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify)."),
+    device: str = DEVICE_OPT,
 ) -> None:
     """Safe interpolation: the actions G decodes along the latent path between two proposals of
     `propose` (same options), with D's predicted validity and, with --verify, the true one."""
@@ -216,13 +213,10 @@ def interpolate_command(
 
     run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
                                          goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, search, device)
-    state_vec = inp.state if inp.state is not None else np.zeros(run.info.state_dim, np.float32)
-    path = interpolate(run, state_vec, inp.image, props, from_ - 1, to - 1, steps)
+    path = interpolate(run, plan.state_vector(run, inp), inp.image, props, from_ - 1, to - 1, steps)
     checked = outcomes.verify(inp, path["actions"], device) if verify else None
     answer = interpolation_answer(run, path, checked)
-    picture = lambda: outcomes.proposal_picture(  # noqa: E731
-        inp, path["actions"], path["predicted"], target.target, target.part(run.info.state_layout),
-        None if checked is None else checked["next_states"], target.tolerances(run.info.task).get("pos_cm"))
+    picture = lambda: plan.picture(run, inp, target, path["actions"], path["predicted"], checked)  # noqa: E731
     for line in plan.write_outputs(answer, out, png, picture):
         console.print(line)
     if checked is not None:
