@@ -36,6 +36,9 @@ def state_input(run, data: Optional[Path], state: Optional[int], vector: Optiona
     elif vector is not None:
         inp = outcomes.state_from_vector(run.data_path, numbers(vector, "--state-vector"))
     else:
+        if run.config.state_encoder != "conv":
+            raise NdivError(f"{run.run_dir} reads state vectors (state_encoder = {run.config.state_encoder}), "
+                            "not images: give --state or --state-vector")
         inp = outcomes.state_from_image(run.data_path, image)
     if inp.task != run.info.task:
         raise NdivError(f"{source} is a {inp.task} file; the run was trained on {run.info.task}")

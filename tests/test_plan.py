@@ -169,6 +169,13 @@ def test_an_image_alone_proposes_but_cannot_be_verified(ball_run, ball_dir, tmp_
     assert run_cli(app, "ndiv-train", argv) == 0, capsys.readouterr().err
     assert run_cli(app, "ndiv-train", argv + ["--verify"]) == 1
     assert "is an image alone: --verify needs the state vector" in capsys.readouterr().err
+    from types import SimpleNamespace
+
+    from ndiv_cli.plan import state_input
+
+    vectors = SimpleNamespace(config=SimpleNamespace(state_encoder="mlp"), run_dir="runs/x", data_path=None)
+    with pytest.raises(NdivError, match="reads state vectors \\(state_encoder = mlp\\), not images"):
+        state_input(vectors, None, None, None, png)
 
 
 class PerfectRun:
