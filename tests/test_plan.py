@@ -191,7 +191,10 @@ class PerfectRun:
     def draw_latents(self, m, n, rng):
         return np.random.default_rng(rng).uniform(0, 1, (m, n, 2)).astype(np.float32)
 
-    def sample_actions(self, states, images, n, z=None, rng=None, eps=None):
+    def conditioning(self, states, images):
+        return np.zeros((1, 1), np.float32)
+
+    def sample_actions(self, states, images, n, z=None, rng=None, eps=None, feature=None):
         region = self.truth.states[0].region
         cand = 2 * z - 1
         ok = region.component(self.truth.denormalize(cand[0])) >= 0
@@ -200,7 +203,7 @@ class PerfectRun:
     def predict_next_state(self, states, images, actions):
         return self.simulate(states[0], self.truth.denormalize(actions[0]))[None]
 
-    def plausibility(self, states, images, actions):
+    def plausibility(self, states, images, actions, feature=None):
         return None
 
     def denormalize(self, actions):

@@ -85,14 +85,15 @@ def draw_candidates(run, state, image, m: int, rng=0) -> Candidates:
     return decode_candidates(run, state, image, run.draw_latents(1, m, rng)[0], rng)
 
 
-def latent_stretch(run, states, images, z, eps, actions, h: float = STEP) -> np.ndarray:
+def latent_stretch(run, states, images, z, eps, actions, h: float = STEP, feature=None) -> np.ndarray:
     """(m,) log of |dG/dz|'s Frobenius norm at each latent (forward differences of step h over the
     continuous latent dims; the one-hot codes are not differentiated)."""
     columns = []
     for i in range(run.config.latent_dim):
         moved = z.copy()
         moved[..., i] += h
-        columns.append((run.sample_actions(states, images, z.shape[1], z=moved, eps=eps) - actions)[0] / h)
+        decoded = run.sample_actions(states, images, z.shape[1], z=moved, eps=eps, feature=feature)
+        columns.append((decoded - actions)[0] / h)
     return np.log(np.sqrt(sum((c ** 2).sum(-1) for c in columns)) + 1e-9)
 
 
@@ -107,14 +108,14 @@ def decode_candidates(run, state, image, z: np.ndarray, rng) -> Candidates:
     """Candidates from given latents (m, latent): G's actions (the conditioning noise drawn from rng)."""
     states, images = _one(state, image)
     z = np.asarray(z, np.float32)[None]
+    feature = run.conditioning(states, images)  # once for every decode at this state
     eps = None
     if run.sampling_noise > 0:
-        width = run.conditioning(states, images).shape[-1]
-        eps = rng.standard_normal((1, z.shape[1], width)).astype(np.float32)
-    normalized = run.sample_actions(states, images, z.shape[1], z=z, eps=eps)
-    cands = score_actions(run, state, image, normalized[0])
+        eps = rng.standard_normal((1, z.shape[1], feature.shape[-1])).astype(np.float32)
+    normalized = run.sample_actions(states, images, z.shape[1], z=z, eps=eps, feature=feature)
+    cands = score_actions(run, state, image, normalized[0], feature)
     cands.z, cands.eps = z[0], None if eps is None else eps[0]
-    cands.stretch = latent_stretch(run, states, images, z, eps, normalized)
+    cands.stretch = latent_stretch(run, states, images, z, eps, normalized, feature=feature)
     return cands
 
 
@@ -142,12 +143,13 @@ def search_candidates(run, state, image, goal: Goal, m: int, rng=0, rounds: int 
     return concat(parts)
 
 
-def score_actions(run, state, image, normalized) -> Candidates:
-    """Candidates from given normalised actions (m, A): the training actions, uniform ones, any."""
+def score_actions(run, state, image, normalized, feature=None) -> Candidates:
+    """Candidates from given normalised actions (m, A): the training actions, uniform ones, any
+    (`feature`: the state's conditioning, when the caller has it)."""
     states, images = _one(state, image)
     normalized = np.asarray(normalized, np.float32).reshape(1, -1, run.info.action_dim)
     predicted = run.predict_next_state(states, images, normalized)[0]
-    plaus = run.plausibility(states, images, normalized)
+    plaus = run.plausibility(states, images, normalized, feature)
     return Candidates(normalized[0], predicted, None if plaus is None else plaus[0])
 
 

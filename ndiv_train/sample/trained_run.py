@@ -80,12 +80,13 @@ class TrainedRun:
         return self.config.cond_noise if noisy else 0.0
 
     @torch.no_grad()
-    def sample_actions(self, states, images, n: int, z=None, rng=None, eps=None) -> np.ndarray:
+    def sample_actions(self, states, images, n: int, z=None, rng=None, eps=None, feature=None) -> np.ndarray:
         """(M, n, A) normalised actions, clipped to [-1, 1]; z (M, n, latent_dim) given or drawn with `rng`.
         A run with sample_cond_noise also draws each sample's conditioning noise from `rng`, after z,
-        unless `eps` (M, n, feature_dim) gives it (the noise is sampling_noise * eps)."""
+        unless `eps` (M, n, feature_dim) gives it (the noise is sampling_noise * eps). `feature`: the
+        states' conditioning(), when the caller has it already (decoding many latents at one state)."""
         rng = np.random.default_rng(rng)  # a Generator passes through unchanged
-        feature = self.conditioning(states, images)
+        feature = self.conditioning(states, images) if feature is None else feature
         z = self.draw_latents(len(feature), n, rng) if z is None else np.asarray(z, np.float32)
         gen = self.nets["gen_ema"] if "gen_ema" in self.nets else self.nets["gen"]
         out = []
@@ -100,12 +101,13 @@ class TrainedRun:
         return np.concatenate(out, axis=1)
 
     @torch.no_grad()
-    def plausibility(self, states, images, actions) -> np.ndarray | None:
+    def plausibility(self, states, images, actions, feature=None) -> np.ndarray | None:
         """(M, n) D's scores of normalised actions (M, n, A) at these states, on the clean feature (hinge
-        loss: real actions were pushed to >= 1, generated ones to <= -1); None for a run without D."""
+        loss: real actions were pushed to >= 1, generated ones to <= -1); None for a run without D.
+        `feature`: the states' conditioning(), as in sample_actions."""
         if "disc" not in self.nets:
             return None
-        feature = self.conditioning(states, images)
+        feature = self.conditioning(states, images) if feature is None else feature
         actions = np.asarray(actions, np.float32)
         parts = [self.nets["disc"](torch.as_tensor(actions[:, i:i + CHUNK], device=self.device), feature).cpu().numpy()
                  for i in range(0, actions.shape[1], CHUNK)]
