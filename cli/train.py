@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from ndiv_cli.common import console, new_app, run
-from ndiv_train.plan.propose import SEPARATION
+from ndiv_train.plan.propose import FLOOR, SEPARATION
 
 app = new_app("Train ndiv models on a sparse.h5 dataset and sample actions from trained runs.", "ndiv-train")
 
@@ -121,7 +121,7 @@ def report_command(
 
 
 def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row, goal_field, goal_point,
-               tol_cm, tol_deg, m, k, seed, separation, search, device):
+               tol_cm, tol_deg, m, k, seed, separation, floor, search, device):
     from ndiv_cli import plan
     from ndiv_train.plan import propose
     from ndiv_train.sample import load_run
@@ -130,7 +130,7 @@ def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_
     inp = plan.state_input(run, data, state, state_vector, image)
     target = plan.goal_of(run, goal, goal_data, goal_row, goal_field, goal_point, tol_cm, tol_deg)
     props = propose(run, plan.state_vector(run, inp), inp.image, target, m=m, k=k, rng=seed, separation=separation,
-                    search=search)
+                    floor=floor, search=search)
     return run, inp, target, props
 
 
@@ -148,6 +148,7 @@ TOL_CM_OPT = typer.Option(None, "--tol-cm", help="Position tolerance, cm (defaul
 TOL_DEG_OPT = typer.Option(None, "--tol-deg", help="Angle tolerance, degrees (default: specs/evaluation.md, 8).")
 M_OPT = typer.Option(1000, "-m", "--candidates", help="Actions G samples (the budget M).")
 SEPARATION_OPT = typer.Option(SEPARATION, help="Least distance between two proposals (normalised action box).")
+FLOOR_OPT = typer.Option(FLOOR, help="Leave out of the proposals the candidates below this quantile of plausibility.")
 SEED_OPT = typer.Option(0, help="Seed of the latents.")
 SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for the M candidates; sample: draw them.")
 OUT_OPT = typer.Option(None, help="JSON file to write (default: standard output).")
@@ -162,7 +163,7 @@ def propose_command(
     goal_field: List[str] = FIELD_OPT, goal_point: Optional[int] = POINT_OPT,
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
     m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to return."),
-    separation: float = SEPARATION_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
+    separation: float = SEPARATION_OPT, floor: float = FLOOR_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
     verify: bool = typer.Option(False, "--verify", help="Run the proposals through the task's simulator."),
     out: Optional[Path] = OUT_OPT,
     png: Optional[Path] = typer.Option(None, help="PNG of the state with the proposals and their outcomes."),
@@ -176,7 +177,8 @@ def propose_command(
     from ndiv_train.plan.answer import proposal_answer
 
     run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
-                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, search, device)
+                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, floor, search,
+                                         device)
     checked = outcomes.verify(inp, props.actions, device) if verify else None
     answer = proposal_answer(run, target, props, inp.source, checked)
     picture = lambda: plan.picture(run, inp, target, props.actions, props.predicted, checked)  # noqa: E731
@@ -195,7 +197,7 @@ def interpolate_command(
     goal_field: List[str] = FIELD_OPT, goal_point: Optional[int] = POINT_OPT,
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
     m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to draw the two ends from."),
-    separation: float = SEPARATION_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
+    separation: float = SEPARATION_OPT, floor: float = FLOOR_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
     from_: int = typer.Option(1, "--from", help="The path's start: proposal rank (1 = best)."),
     to: int = typer.Option(2, "--to", help="The path's end: proposal rank."),
     steps: int = typer.Option(9, help="Points on the path, both ends included."),
@@ -212,7 +214,8 @@ def interpolate_command(
     from ndiv_train.plan.answer import interpolation_answer
 
     run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
-                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, search, device)
+                                         goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, floor, search,
+                                         device)
     path = interpolate(run, plan.state_vector(run, inp), inp.image, props, from_ - 1, to - 1, steps)
     checked = outcomes.verify(inp, path["actions"], device) if verify else None
     answer = interpolation_answer(run, path, checked)

@@ -23,7 +23,7 @@ from ndiv_data.errors import NdivError
 from ndiv_data.io.atomic import write_text_atomic
 
 from ndiv_train.evaluation.planning import GOALS, SINGLE_STATE_GOALS  # noqa: E402
-from ndiv_train.plan.propose import SEPARATION, WEIGHT  # noqa: E402
+from ndiv_train.plan.propose import FLOOR, SEPARATION, WEIGHT  # noqa: E402
 
 SHOWN = ("success@1", "success@k", "valid@1")
 
@@ -33,6 +33,24 @@ def row_name(run) -> str:
     apart from ndiv), else its method."""
     match = re.fullmatch(rf"{re.escape(run.info.task)}-(.+)-s\d+", run.run_dir.name)
     return match.group(1) if match else run.method
+
+
+def simulators(truth, device: str = "cpu"):
+    """(simulate(state, actions) -> next states, outcome_valid(state, actions, next states) -> bool):
+    the truth's task with its file's physics, from one state (what evaluate_planning is passed)."""
+    from ndiv_data.tasks import get_task
+
+    task = get_task(truth.task, **truth.sim_params)
+
+    def simulate(state, actions):
+        return task.simulate(np.repeat(state[None], len(actions), axis=0).astype(np.float32),
+                             np.asarray(actions, np.float32), device)
+
+    def outcome_valid(state, actions, next_states):
+        starts = np.repeat(state[None], len(actions), axis=0).astype(np.float32)
+        return task.outcome_valid(starts, np.asarray(actions, np.float32), np.asarray(next_states, np.float32))
+
+    return simulate, outcome_valid
 
 
 def main(argv=None) -> int:
@@ -49,11 +67,12 @@ def main(argv=None) -> int:
     parser.add_argument("--states", type=int, help="test states to use (default: all)")
     parser.add_argument("--weight", type=float, default=WEIGHT, help="weight of D's standardised score in the ranking")
     parser.add_argument("--separation", type=float, default=SEPARATION, help="least distance between proposals")
+    parser.add_argument("--floor", type=float, default=FLOOR,
+                        help="plausibility quantile below which candidates are not picked")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch and Warp device")
     args = parser.parse_args(argv)
     try:
-        from ndiv_data.tasks import get_task
         from ndiv_train.evaluation.planning import evaluate_planning
         from ndiv_train.evaluation.references import load_train
         from ndiv_train.evaluation.truth import load_truth
@@ -68,23 +87,14 @@ def main(argv=None) -> int:
             raise NdivError(f"no {args.reference} run among --runs: random and replay are ranked by its F")
         sparse = args.sparse or runs[args.reference][0].data_path
         train = load_train(sparse, truth)
-        task = get_task(truth.task, **truth.sim_params)
-
-        def simulate(state, actions):
-            return task.simulate(np.repeat(state[None], len(actions), axis=0).astype(np.float32),
-                                 np.asarray(actions, np.float32), args.device)
-
-        def outcome_valid(state, actions, next_states):
-            starts = np.repeat(state[None], len(actions), axis=0).astype(np.float32)
-            return task.outcome_valid(starts, np.asarray(actions, np.float32), np.asarray(next_states, np.float32))
-
+        simulate, outcome_valid = simulators(truth, args.device)
         budgets = tuple(int(b) for b in args.budgets.split(","))
         t0 = time.time()
         goals = args.goals or (SINGLE_STATE_GOALS if len(truth.states) == 1 else GOALS)
         result = evaluate_planning(truth, runs, runs[args.reference], train.actions, simulate, outcome_valid,
                                    goals=goals, budgets=budgets, k=args.k, seed=args.seed, separation=args.separation,
                                    search_budgets=tuple(int(b) for b in args.search_budgets.split(",") if b),
-                                   weight=args.weight)
+                                   weight=args.weight, floor=args.floor)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}
         write_text_atomic(args.out, json.dumps(result, indent=1, sort_keys=True))

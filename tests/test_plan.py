@@ -67,6 +67,23 @@ def test_pick_takes_the_nearest_candidates_that_are_far_enough_apart():
         pick(ratio, normalized, 0)
 
 
+def test_pick_takes_plausible_other_ways_to_the_goal_before_far_ones():
+    normalized = np.array([[0.0, 0.0], [0.5, 0.0], [0.03, 0.0], [0.9, 0.0], [0.95, 0.0]])
+    ratio = np.array([0.1, 0.2, 0.3, 1.5, 2.0])  # 3 and 4 are predicted to miss the goal
+    plaus = np.array([0.0, -2.0, 1.0, 1.0, 0.5])  # the median is 0.5: 1 falls below it
+    picks = lambda k, floor: pick(ratio, normalized, k, 0.1, plaus, weight=0.0, floor=floor).tolist()  # noqa: E731
+    assert picks(1, 0.5) == [0]
+    # 2 is the only plausible other way to the goal: 0.03 away, found at the separation halved twice
+    assert picks(2, 0.5) == [0, 2]
+    # then none is left at the goal: the best-ranked plausible one 0.1 away, then the plausible one left
+    # (0.05 from 3), then the implausible one
+    assert picks(5, 0.5) == [0, 2, 3, 4, 1]
+    # without the floor, 1 is a way to the goal 0.5 away and comes before 2
+    assert picks(3, 0.0) == [0, 1, 2]
+    with pytest.raises(NdivError, match="the plausibility floor is a quantile in"):
+        picks(2, 1.0)
+
+
 @pytest.fixture(scope="module")
 def ball_run(ball_dir, tmp_path_factory):
     from ndiv_train.sample import load_run

@@ -24,7 +24,7 @@ import numpy as np
 
 from ndiv_train.evaluation.truth import Truth
 from ndiv_train.plan.goals import Goal, goal_distance
-from ndiv_train.plan.propose import (SEPARATION, WEIGHT, Candidates, draw_candidates, pick, score_actions,
+from ndiv_train.plan.propose import (FLOOR, SEPARATION, WEIGHT, Candidates, draw_candidates, pick, score_actions,
                                      search_candidates)
 
 BUDGETS = (10, 100, 1000, 10000)
@@ -44,14 +44,14 @@ def draw_goals(truth: Truth, state, outcome_valid, count: int, rng) -> np.ndarra
 
 
 def _picks(layout, task, goals: list[Goal], cands: Candidates, budgets, k: int, separation: float,
-           weight: float) -> dict:
+           weight: float, floor: float) -> dict:
     """(M, goal index) -> candidate indices of the k proposals."""
     out = {}
     for m in budgets:
         sub = cands.head(m)
         for g, goal in enumerate(goals):
             ratio = goal_distance(layout, task, goal, sub.predicted)["ratio"]
-            out[m, g] = pick(ratio, sub.normalized, k, separation, sub.score(), weight)
+            out[m, g] = pick(ratio, sub.normalized, k, separation, sub.score(), weight, floor)
     return out
 
 
@@ -92,7 +92,8 @@ def _simulate_picks(truth, state, cands, picks, goals, layout, simulate, outcome
     return ratios, valid
 
 
-def _search(truth, state, run, goals, layout, simulate, outcome_valid, budgets, k, separation, weight, rng) -> dict:
+def _search(truth, state, run, goals, layout, simulate, outcome_valid, budgets, k, separation, weight, floor,
+            rng) -> dict:
     """{M: scores} of the latent search (plan/propose.py, search_candidates): one search per goal and M,
     every goal's proposals simulated in one call and scored by _score (each goal's own proposals only)."""
     out = {}
@@ -101,7 +102,7 @@ def _search(truth, state, run, goals, layout, simulate, outcome_valid, budgets, 
         for g, goal in enumerate(goals):
             cands = search_candidates(run, state.state, state.image, goal, m, rng, weight=weight)
             ratio = goal_distance(layout, truth.task, goal, cands.predicted)["ratio"]
-            idx = pick(ratio, cands.normalized, k, separation, cands.score(), weight)
+            idx = pick(ratio, cands.normalized, k, separation, cands.score(), weight, floor)
             start = sum(len(a) for a in actions)
             picks[m, g] = np.arange(start, start + len(idx))
             actions.append(truth.denormalize(cands.normalized[idx]))
@@ -132,7 +133,8 @@ def _oracle(truth, state, goals, layout, outcome_valid, budgets, k, separation) 
 def evaluate_planning(truth: Truth, runs: dict, reference_runs: list, replay_actions: np.ndarray, simulate,
                       outcome_valid, goals: int = GOALS, budgets=BUDGETS, k: int = K,
                       separation: float = SEPARATION, seed: int = 0, tolerance: dict | None = None,
-                      weight: float = WEIGHT, search_budgets=SEARCH_BUDGETS, progress=None) -> dict:
+                      weight: float = WEIGHT, search_budgets=SEARCH_BUDGETS, progress=None,
+                      floor: float = FLOOR) -> dict:
     """{"rows": {name: [per-run {M: scores}]}} over the truth's states (scores averaged over states and
     goals). runs: name -> list of TrainedRun (one per seed); reference_runs: the runs whose F ranks the
     random and replay rows (one per seed)."""
@@ -157,19 +159,19 @@ def evaluate_planning(truth: Truth, runs: dict, reference_runs: list, replay_act
                 cands = draw_candidates(run, state.state, state.image, m_max, rng=[seed, s, 3])
             else:
                 cands = score_actions(run, state.state, state.image, given)
-            picks = _picks(layout, truth.task, goal_list, cands, budgets, k, separation, weight)
+            picks = _picks(layout, truth.task, goal_list, cands, budgets, k, separation, weight, floor)
             ratios, valid = _simulate_picks(truth, state, cands, picks, goal_list, layout, simulate, outcome_valid)
             per[name][i].append(_score(picks, ratios, valid, budgets, len(goal_list)))
             if given is None and search_budgets:
                 searched[f"{name}{SEARCH_SUFFIX}"][i].append(_search(
                     truth, state, run, goal_list, layout, simulate, outcome_valid, search_budgets, k, separation,
-                    weight, np.random.default_rng([seed, s, 4])))
+                    weight, floor, np.random.default_rng([seed, s, 4])))
             if progress:
                 progress(1)
     rows = {name: [_mean_over_states(states, budgets) for states in seeds] for name, seeds in per.items()}
     rows |= {name: [_mean_over_states(states, search_budgets) for states in seeds] for name, seeds in searched.items()}
     return {"rows": rows, "budgets": list(budgets), "search_budgets": list(search_budgets), "k": k,
-            "goals_per_state": goals, "separation": separation, "weight": weight,
+            "goals_per_state": goals, "separation": separation, "weight": weight, "floor": floor,
             "num_states": len(truth.states), "seed": seed,
             "tolerance": Goal(truth.states[0].state, tolerance=tolerance).tolerances(truth.task),
             "runtime_s": round(time.time() - started, 1)}

@@ -78,7 +78,8 @@ def planning_markdown(planning: list[dict]) -> list[str]:
         tol = " and ".join(f"{data['tolerance'][key]:g} {unit}" for key, unit in units if key in data["tolerance"])
         out += [f"## {data['task']}", "",
                 f"{data['num_states']} states x {data['goals_per_state']} goals, k = {k}, tolerance {tol}, "
-                f"plausibility weight {data.get('weight', 0):g}; success@1 / success@{k}:", ""]
+                f"plausibility weight {data.get('weight', 0):g}, floor {data.get('floor', 0):g}, separation "
+                f"{data.get('separation', 0):g}; success@1 / success@{k}:", ""]
         budgets = list(map(str, data["budgets"]))
         head = "| row | " + " | ".join(f"M = {int(m):,}" for m in budgets) + " |"
         names = [r for r in ORDER if r in rows] + sorted(r for r in rows if r not in ORDER)

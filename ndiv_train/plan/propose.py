@@ -15,10 +15,14 @@ mode to another, the gaps between valid cells), each standardised over the candi
 predicted equally near the goal, the one more like the training actions comes first. By default the
 m candidates come from a search in G's latent space (search_candidates: each round draws around the
 best latents so far, so the budget is spent near the goal and on G's manifold of plausible actions);
-search = "sample" draws all m from the prior at once. The k proposals are picked greedily down the
-ranking, each at least `separation` (normalised action box [-1, 1]) from those already picked, so they
-are k different ways to the goal rather than k copies of one; when fewer than k candidates are that
-far apart, the nearest-ranked others fill the list.
+search = "sample" draws all m from the prior at once. The first proposal is the best-ranked candidate;
+each next one is another way to the goal (pick): the best-ranked candidate that F also predicts at the
+goal, at least as plausible as half the candidates (FLOOR) and at least `separation` (normalised action
+box [-1, 1]) from the proposals so far, the separation halved while none is that far. Where the goal
+has several ways (a roller hit from either side) the k proposals spread over them; where it has one
+(the ball's rest position) they are its plausible neighbours, not actions in the gaps between the
+valid cells (every one of 5 valid for 0.965 of the ball's goals, against 0.54 with the separation
+alone: docs/planning.md).
 Everything here is the trainer's: it runs without Warp. Checking proposals in the simulator is
 `ndiv-train propose --verify` (the command composes this with ndiv_data's simulators).
 """
@@ -33,6 +37,8 @@ from ndiv_train.plan.goals import Goal, goal_distance
 
 SEARCHES = ("latent", "sample")
 SEPARATION = 0.1  # the default least distance between two proposals, normalised action box
+FLOOR = 0.5  # alternatives are at least as plausible as half the candidates (pick; docs/planning.md)
+HALVINGS = 3  # pick halves the separation up to 3 times to find another way to the goal
 WEIGHT = 0.15  # plausibility against the distance ratio (chosen on seen states: docs/planning.md)
 STEP = 1e-2  # the latent step of latent_stretch's finite differences
 ROUNDS = 4  # rounds of the latent search (search_candidates)
@@ -161,25 +167,38 @@ def rank_key(ratio: np.ndarray, plausibility: np.ndarray | None = None, weight: 
 
 
 def pick(ratio: np.ndarray, normalized: np.ndarray, k: int, separation: float = SEPARATION,
-         plausibility: np.ndarray | None = None, weight: float = WEIGHT) -> np.ndarray:
-    """Indices of the k proposals: the candidates ranked by rank_key, picked greedily at least
-    `separation` apart, the nearest-ranked others filling the list when fewer are that far apart."""
+         plausibility: np.ndarray | None = None, weight: float = WEIGHT, floor: float = FLOOR) -> np.ndarray:
+    """Indices of the k proposals, best first. The first is the best-ranked candidate (rank_key). Each
+    next one is another way to the goal: the best-ranked candidate predicted at it (ratio <= 1), at least
+    as plausible as the `floor` quantile of the candidates, and at least `separation` from every proposal
+    so far, the separation halved up to HALVINGS times while none is that far. When no such candidate is
+    predicted at the goal, the best-ranked plausible one `separation` away comes next, then the
+    best-ranked plausible one, then the best-ranked one left."""
     if k < 1:
         raise NdivError(f"k must be at least 1, got {k}")
     if weight < 0:
         raise NdivError(f"the plausibility weight must be >= 0, got {weight}")
-    order = np.argsort(rank_key(ratio, plausibility, weight), kind="stable")
-    far = np.ones(len(order), bool)  # far enough from every proposal picked so far
+    if not 0.0 <= floor < 1.0:
+        raise NdivError(f"the plausibility floor is a quantile in [0, 1), got {floor}")
+    key = rank_key(ratio, plausibility, weight)
+    plausible = np.ones(len(key), bool)
+    if plausibility is not None and floor > 0 and len(key) > 1:
+        plausible = np.asarray(plausibility) >= np.quantile(plausibility, floor)
+    at_goal = np.asarray(ratio) <= 1.0
+    free = np.ones(len(key), bool)
+    nearest = np.full(len(key), np.inf)  # distance to the nearest proposal so far
     chosen: list[int] = []
-    while len(chosen) < k:
-        left = order[far[order]]
-        if not len(left):
-            break
-        chosen.append(int(left[0]))
-        far &= np.linalg.norm(normalized - normalized[left[0]], axis=1) >= separation
-        far[left[0]] = False
-    rest = order[~np.isin(order, chosen)]
-    return np.array(chosen + rest[: k - len(chosen)].tolist(), np.int64)
+    while len(chosen) < min(k, len(key)):
+        tiers = [free]  # the first proposal: the best-ranked candidate
+        if chosen:
+            tiers = [free & plausible & at_goal & (nearest >= separation * 0.5 ** h) for h in range(HALVINGS + 1)]
+            tiers += [free & plausible & (nearest >= separation), free & plausible, free]
+        idx = np.flatnonzero(next(t for t in tiers if t.any()))
+        nxt = int(idx[np.argmin(key[idx])])  # the best-ranked of the tier (ties: the first)
+        chosen.append(nxt)
+        free[nxt] = False
+        nearest = np.minimum(nearest, np.linalg.norm(normalized - normalized[nxt], axis=1))
+    return np.array(chosen, np.int64)
 
 
 @dataclass
@@ -197,11 +216,11 @@ class Proposals:
 
 
 def propose_from(run, cands: Candidates, goal: Goal, k: int = 5, separation: float = SEPARATION,
-                 weight: float = WEIGHT) -> Proposals:
+                 weight: float = WEIGHT, floor: float = FLOOR) -> Proposals:
     """The k proposals among given candidates."""
     layout = run.info.state_layout
     dist = goal_distance(layout, run.info.task, goal.check(layout), cands.predicted)
-    idx = pick(dist["ratio"], cands.normalized, k, separation, cands.score(), weight)
+    idx = pick(dist["ratio"], cands.normalized, k, separation, cands.score(), weight, floor)
     take = lambda x: None if x is None else x[idx]  # noqa: E731
     return Proposals(cands.normalized[idx], run.denormalize(cands.normalized[idx]), cands.predicted[idx],
                      {key: v[idx] for key, v in dist.items()}, take(cands.plausibility), take(cands.z),
@@ -209,7 +228,7 @@ def propose_from(run, cands: Candidates, goal: Goal, k: int = 5, separation: flo
 
 
 def propose(run, state, image, goal: Goal, m: int = 1000, k: int = 5, rng=0, separation: float = SEPARATION,
-            weight: float = WEIGHT, search: str = "latent") -> Proposals:
+            weight: float = WEIGHT, search: str = "latent", floor: float = FLOOR) -> Proposals:
     """The k best diverse of m actions G decodes at the state, by F's predicted distance to the goal:
     found by the latent search (search = "latent", the default) or drawn from the prior ("sample")."""
     if search not in SEARCHES:
@@ -218,7 +237,7 @@ def propose(run, state, image, goal: Goal, m: int = 1000, k: int = 5, rng=0, sep
         cands = search_candidates(run, state, image, goal.check(run.info.state_layout), m, rng, weight=weight)
     else:
         cands = draw_candidates(run, state, image, m, rng)
-    return propose_from(run, cands, goal, k, separation, weight)
+    return propose_from(run, cands, goal, k, separation, weight, floor)
 
 
 def interpolate(run, state, image, a: Proposals, i: int, j: int, steps: int = 9) -> dict:
