@@ -148,7 +148,7 @@ TOL_CM_OPT = typer.Option(None, "--tol-cm", help="Position tolerance, cm (defaul
 TOL_DEG_OPT = typer.Option(None, "--tol-deg", help="Angle tolerance, degrees (default: specs/evaluation.md, 8).")
 M_OPT = typer.Option(1000, "-m", "--candidates", help="Actions G samples (the budget M).")
 SEPARATION_OPT = typer.Option(SEPARATION, help="Least distance between two proposals (normalised action box).")
-FLOOR_OPT = typer.Option(FLOOR, help="Leave out of the proposals the candidates below this quantile of plausibility.")
+FLOOR_OPT = typer.Option(FLOOR, help="Alternatives: as plausible as this quantile of those predicted at the goal.")
 SEED_OPT = typer.Option(0, help="Seed of the latents.")
 SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for the M candidates; sample: draw them.")
 OUT_OPT = typer.Option(None, help="JSON file to write (default: standard output).")

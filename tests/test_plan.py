@@ -70,7 +70,7 @@ def test_pick_takes_the_nearest_candidates_that_are_far_enough_apart():
 def test_pick_takes_plausible_other_ways_to_the_goal_before_far_ones():
     normalized = np.array([[0.0, 0.0], [0.5, 0.0], [0.03, 0.0], [0.9, 0.0], [0.95, 0.0]])
     ratio = np.array([0.1, 0.2, 0.3, 1.5, 2.0])  # 3 and 4 are predicted to miss the goal
-    plaus = np.array([0.0, -2.0, 1.0, 1.0, 0.5])  # the median is 0.5: 1 falls below it
+    plaus = np.array([0.0, -2.0, 1.0, 1.0, 0.5])  # the median of 0-2 (predicted at the goal) is 0: 1 is below
     picks = lambda k, floor: pick(ratio, normalized, k, 0.1, plaus, weight=0.0, floor=floor).tolist()  # noqa: E731
     assert picks(1, 0.5) == [0]
     # 2 is the only plausible other way to the goal: 0.03 away, found at the separation halved twice
@@ -167,6 +167,7 @@ def test_propose_command_writes_json_and_picture_and_verifies(ball_run, ball_dir
     (["--state", "5", "--goal", "0.1,0.1"], "--state must be a row 0..0"),
     (["--state", "0", "--goal", "0.1"], "the goal has 1 numbers; this task's next state has 2"),
     (["--state", "0", "--goal", "0.1,x"], "--goal must be comma-separated numbers"),
+    (["--state", "0", "--goal", "0.1,0.1", "--floor", "1"], "the plausibility floor is a quantile in [0, 1), got 1"),
 ])
 def test_propose_refuses_bad_input_in_one_line(ball_run, ball_dir, capsys, extra, message):
     argv = ["propose", "--run", str(ball_run.run_dir), "--data", str(ball_dir / "dense.h5")] + extra

@@ -17,12 +17,12 @@ m candidates come from a search in G's latent space (search_candidates: each rou
 best latents so far, so the budget is spent near the goal and on G's manifold of plausible actions);
 search = "sample" draws all m from the prior at once. The first proposal is the best-ranked candidate;
 each next one is another way to the goal (pick): the best-ranked candidate that F also predicts at the
-goal, at least as plausible as half the candidates (FLOOR) and at least `separation` (normalised action
-box [-1, 1]) from the proposals so far, the separation halved while none is that far. Where the goal
-has several ways (a roller hit from either side) the k proposals spread over them; where it has one
+goal, as plausible as the top quarter of the candidates predicted at it (FLOOR) and at least
+`separation` (normalised action box [-1, 1]) from the proposals so far, the separation halved while
+none is that far. Where the goal has several ways the k proposals spread over them; where it has one
 (the ball's rest position) they are its plausible neighbours, not actions in the gaps between the
-valid cells (every one of 5 valid for 0.965 of the ball's goals, against 0.54 with the separation
-alone: docs/planning.md).
+valid cells (ball, held-out goals: every one of 5 valid for 0.972 of them, 0.768 without the
+floor on other goals; docs/results.md, "Planning").
 Everything here is the trainer's: it runs without Warp. Checking proposals in the simulator is
 `ndiv-train propose --verify` (the command composes this with ndiv_data's simulators).
 """
@@ -37,7 +37,7 @@ from ndiv_train.plan.goals import Goal, goal_distance
 
 SEARCHES = ("latent", "sample")
 SEPARATION = 0.1  # the default least distance between two proposals, normalised action box
-FLOOR = 0.5  # alternatives are at least as plausible as half the candidates (pick; docs/planning.md)
+FLOOR = 0.75  # alternatives: as plausible as the top quarter of those predicted at the goal (pick, docs/planning.md)
 HALVINGS = 3  # pick halves the separation up to 3 times to find another way to the goal
 WEIGHT = 0.15  # plausibility against the distance ratio (chosen on seen states: docs/planning.md)
 STEP = 1e-2  # the latent step of latent_stretch's finite differences
@@ -170,10 +170,11 @@ def pick(ratio: np.ndarray, normalized: np.ndarray, k: int, separation: float = 
          plausibility: np.ndarray | None = None, weight: float = WEIGHT, floor: float = FLOOR) -> np.ndarray:
     """Indices of the k proposals, best first. The first is the best-ranked candidate (rank_key). Each
     next one is another way to the goal: the best-ranked candidate predicted at it (ratio <= 1), at least
-    as plausible as the `floor` quantile of the candidates, and at least `separation` from every proposal
-    so far, the separation halved up to HALVINGS times while none is that far. When no such candidate is
-    predicted at the goal, the best-ranked plausible one `separation` away comes next, then the
-    best-ranked plausible one, then the best-ranked one left."""
+    as plausible as the `floor` quantile of the candidates predicted at it (of all of them when fewer
+    than two are), and at least `separation` from every proposal so far, the separation halved up to
+    HALVINGS times while none is that far. When no such candidate is predicted at the goal, the
+    best-ranked plausible one `separation` away comes next, then the best-ranked plausible one, then
+    the best-ranked one left."""
     if k < 1:
         raise NdivError(f"k must be at least 1, got {k}")
     if weight < 0:
@@ -182,9 +183,11 @@ def pick(ratio: np.ndarray, normalized: np.ndarray, k: int, separation: float = 
         raise NdivError(f"the plausibility floor is a quantile in [0, 1), got {floor}")
     key = rank_key(ratio, plausibility, weight)
     plausible = np.ones(len(key), bool)
-    if plausibility is not None and floor > 0 and len(key) > 1:
-        plausible = np.asarray(plausibility) >= np.quantile(plausibility, floor)
     at_goal = np.asarray(ratio) <= 1.0
+    if plausibility is not None and floor > 0 and len(key) > 1:
+        plausibility = np.asarray(plausibility)
+        among = plausibility[at_goal] if at_goal.sum() > 1 else plausibility
+        plausible = plausibility >= np.quantile(among, floor)
     free = np.ones(len(key), bool)
     nearest = np.full(len(key), np.inf)  # distance to the nearest proposal so far
     chosen: list[int] = []
