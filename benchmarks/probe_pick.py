@@ -46,9 +46,9 @@ def score_variants(truth, state, layout, goals, pools, variants, k, simulate, ou
         nxt = np.asarray(simulate(state.state, truth.denormalize(acts)), np.float64)
         valid = _valid(state, truth.denormalize(acts), nxt, outcome_valid)
         ratios = np.full((len(goals), len(acts)), np.inf)
-        local = {}
+        local, starts = {}, np.cumsum([0] + [len(idx) for idx in per_goal])
         for g, goal in enumerate(goals):
-            rows = np.arange(g * k, g * k + len(per_goal[g]))
+            rows = np.arange(starts[g], starts[g + 1])
             ratios[g, rows] = goal_distance(layout, truth.task, goal, nxt[rows])["ratio"]
             local[0, g] = rows
         out[v] = _score(local, ratios, valid, [0], len(goals))[0]
