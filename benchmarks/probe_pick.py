@@ -22,8 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ndiv_train.evaluation.planning import (GOALS, SINGLE_STATE_GOALS, _score, _valid,  # noqa: E402
-                                            draw_goals)
+from ndiv_train.evaluation.planning import GOALS, SINGLE_STATE_GOALS, draw_goals, score_proposals  # noqa: E402
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 from ndiv_train.plan import Goal, draw_candidates, goal_distance, pick, search_candidates  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
@@ -42,16 +41,8 @@ def score_variants(truth, state, layout, goals, pools, variants, k, simulate, ou
                       v[0], pools[g].score(), floor=v[1]) for g, goal in enumerate(goals)] for v in variants}
     out = {}
     for v, per_goal in picks.items():
-        acts = np.concatenate([pools[g].normalized[idx] for g, idx in enumerate(per_goal)])
-        nxt = np.asarray(simulate(state.state, truth.denormalize(acts)), np.float64)
-        valid = _valid(state, truth.denormalize(acts), nxt, outcome_valid)
-        ratios = np.full((len(goals), len(acts)), np.inf)
-        local, starts = {}, np.cumsum([0] + [len(idx) for idx in per_goal])
-        for g, goal in enumerate(goals):
-            rows = np.arange(starts[g], starts[g + 1])
-            ratios[g, rows] = goal_distance(layout, truth.task, goal, nxt[rows])["ratio"]
-            local[0, g] = rows
-        out[v] = _score(local, ratios, valid, [0], len(goals))[0]
+        out[v] = score_proposals(truth, state, goals, layout, [pools[g].normalized[idx] for g, idx in
+                                                               enumerate(per_goal)], simulate, outcome_valid)
         out[v]["spread"] = float(np.mean([spread(pools[g].normalized[idx]) for g, idx in enumerate(per_goal)]))
     return out
 

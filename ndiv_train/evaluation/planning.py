@@ -92,26 +92,33 @@ def _simulate_picks(truth, state, cands, picks, goals, layout, simulate, outcome
     return ratios, valid
 
 
+def score_proposals(truth, state, goals, layout, proposals: list, simulate, outcome_valid) -> dict:
+    """_score's figures (success@1, success@k, all_valid@k, valid@1) of each goal's own proposals
+    (proposals[g]: normalised actions), every goal's simulated in one call."""
+    acts = truth.denormalize(np.concatenate(proposals))
+    nxt = np.asarray(simulate(state.state, acts), np.float64)
+    starts = np.cumsum([0] + [len(p) for p in proposals])
+    ratios = np.full((len(goals), len(acts)), np.inf)
+    picks = {}
+    for g, goal in enumerate(goals):
+        picks[0, g] = np.arange(starts[g], starts[g + 1])
+        ratios[g, picks[0, g]] = goal_distance(layout, truth.task, goal, nxt[picks[0, g]])["ratio"]
+    return _score(picks, ratios, _valid(state, acts, nxt, outcome_valid), [0], len(goals))[0]
+
+
 def _search(truth, state, run, goals, layout, simulate, outcome_valid, budgets, k, separation, weight, floor,
             rng) -> dict:
     """{M: scores} of the latent search (plan/propose.py, search_candidates): one search per goal and M,
-    every goal's proposals simulated in one call and scored by _score (each goal's own proposals only)."""
+    scored by score_proposals (each goal's own proposals only)."""
     out = {}
     for m in budgets:
-        actions, picks = [], {}
-        for g, goal in enumerate(goals):
+        proposals = []
+        for goal in goals:
             cands = search_candidates(run, state.state, state.image, goal, m, rng, weight=weight)
             ratio = goal_distance(layout, truth.task, goal, cands.predicted)["ratio"]
-            idx = pick(ratio, cands.normalized, k, separation, cands.score(), weight, floor)
-            start = sum(len(a) for a in actions)
-            picks[m, g] = np.arange(start, start + len(idx))
-            actions.append(truth.denormalize(cands.normalized[idx]))
-        acts = np.concatenate(actions)
-        nxt = np.asarray(simulate(state.state, acts), np.float64)
-        ratios = np.full((len(goals), len(acts)), np.inf)
-        for g, goal in enumerate(goals):
-            ratios[g, picks[m, g]] = goal_distance(layout, truth.task, goal, nxt[picks[m, g]])["ratio"]
-        out |= _score(picks, ratios, _valid(state, acts, nxt, outcome_valid), [m], len(goals))
+            proposals.append(cands.normalized[pick(ratio, cands.normalized, k, separation, cands.score(), weight,
+                                                   floor)])
+        out[m] = score_proposals(truth, state, goals, layout, proposals, simulate, outcome_valid)
     return out
 
 
