@@ -8,6 +8,7 @@ from typing import List, Optional
 
 import typer
 
+from ndiv_data.errors import NdivError
 from ndiv_cli.common import console, new_app, run
 from ndiv_train.plan.propose import FLOOR, SEPARATION
 
@@ -121,13 +122,19 @@ def report_command(
 
 
 def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row, goal_field, goal_point,
-               tol_cm, tol_deg, m, k, seed, separation, floor, search, device):
+               tol_cm, tol_deg, m, k, seed, separation, floor, search, f_current, f_run, device):
     from ndiv_cli import plan
     from ndiv_train.plan import propose
     from ndiv_train.sample import load_run
 
     run = load_run(run_dir, device=device)
+    forward = run if f_run is None else load_run(f_run, device=device)
+    forward.f_current = f_current
+    run.forward_from(None if f_run is None else forward)
     inp = plan.state_input(run, data, state, state_vector, image)
+    if f_current == "given" and inp.state is None:
+        raise NdivError("--f-current given adds F's motion to the state: give --state or --state-vector, "
+                        "not an image alone")
     target = plan.goal_of(run, goal, goal_data, goal_row, goal_field, goal_point, tol_cm, tol_deg)
     props = propose(run, plan.state_vector(run, inp), inp.image, target, m=m, k=k, rng=seed, separation=separation,
                     floor=floor, search=search)
@@ -152,6 +159,8 @@ FLOOR_OPT = typer.Option(FLOOR, help="Alternatives: as plausible as this quantil
 SEED_OPT = typer.Option(0, help="Seed of the latents.")
 SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for the M candidates; sample: draw them.")
 OUT_OPT = typer.Option(None, help="JSON file to write (default: standard output).")
+F_CURRENT_OPT = typer.Option("read", help="F's current state: read (from the image) or given (the state vector).")
+F_RUN_OPT = typer.Option(None, "--f-run", help="A run of the same file whose F predicts (default: --run's own).")
 DEVICE_OPT = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify).")
 
 
@@ -164,6 +173,7 @@ def propose_command(
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
     m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to return."),
     separation: float = SEPARATION_OPT, floor: float = FLOOR_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
+    f_current: str = F_CURRENT_OPT, f_run: Optional[Path] = F_RUN_OPT,
     verify: bool = typer.Option(False, "--verify", help="Run the proposals through the task's simulator."),
     out: Optional[Path] = OUT_OPT,
     png: Optional[Path] = typer.Option(None, help="PNG of the state with the proposals and their outcomes."),
@@ -178,7 +188,7 @@ def propose_command(
 
     run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
                                          goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, floor, search,
-                                         device)
+                                         f_current, f_run, device)
     checked = outcomes.verify(inp, props.actions, device) if verify else None
     answer = proposal_answer(run, target, props, inp.source, checked)
     picture = lambda: plan.picture(run, inp, target, props.actions, props.predicted, checked)  # noqa: E731
@@ -198,6 +208,7 @@ def interpolate_command(
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
     m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to draw the two ends from."),
     separation: float = SEPARATION_OPT, floor: float = FLOOR_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
+    f_current: str = F_CURRENT_OPT, f_run: Optional[Path] = F_RUN_OPT,
     from_: int = typer.Option(1, "--from", help="The path's start: proposal rank (1 = best)."),
     to: int = typer.Option(2, "--to", help="The path's end: proposal rank."),
     steps: int = typer.Option(9, help="Points on the path, both ends included."),
@@ -215,7 +226,7 @@ def interpolate_command(
 
     run, inp, target, props = _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row,
                                          goal_field, goal_point, tol_cm, tol_deg, m, k, seed, separation, floor, search,
-                                         device)
+                                         f_current, f_run, device)
     path = interpolate(run, plan.state_vector(run, inp), inp.image, props, from_ - 1, to - 1, steps)
     checked = outcomes.verify(inp, path["actions"], device) if verify else None
     answer = interpolation_answer(run, path, checked)

@@ -24,6 +24,7 @@ from ndiv_data.io.atomic import write_text_atomic
 
 from ndiv_train.evaluation.planning import GOALS, SINGLE_STATE_GOALS  # noqa: E402
 from ndiv_train.plan.propose import FLOOR, SEPARATION, WEIGHT  # noqa: E402
+from ndiv_train.sample.trained_run import F_CURRENT  # noqa: E402
 
 SHOWN = ("success@1", "success@k", "valid@1")
 
@@ -69,6 +70,9 @@ def main(argv=None) -> int:
     parser.add_argument("--separation", type=float, default=SEPARATION, help="least distance between proposals")
     parser.add_argument("--floor", type=float, default=FLOOR,
                         help="plausibility quantile below which candidates are not picked")
+    parser.add_argument("--f-current", choices=F_CURRENT, default="read",
+                        help="F's current state: read from the image, or the test state's own (given)")
+    parser.add_argument("--f-run", type=Path, help="a run whose F predicts for every row (default: each run's own)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch and Warp device")
     args = parser.parse_args(argv)
@@ -80,8 +84,14 @@ def main(argv=None) -> int:
 
         truth = load_truth(args.dense, max_states=args.states)
         runs: dict = {}
+        f_run = None if args.f_run is None else load_run(args.f_run, device=args.device)
+        if f_run is not None:
+            f_run.f_current = args.f_current
         for path in sorted(args.runs):
             run = load_run(path, device=args.device)
+            if f_run is None:
+                run.f_current = args.f_current
+            run.forward_from(f_run)
             runs.setdefault(row_name(run), []).append(run)
         if args.reference not in runs:
             raise NdivError(f"no {args.reference} run among --runs: random and replay are ranked by its F")
@@ -96,6 +106,7 @@ def main(argv=None) -> int:
                                    search_budgets=tuple(int(b) for b in args.search_budgets.split(",") if b),
                                    weight=args.weight, floor=args.floor)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
+                   "f_current": args.f_current, "f_run": None if f_run is None else str(args.f_run),
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}
         write_text_atomic(args.out, json.dumps(result, indent=1, sort_keys=True))
         for name, seeds in result["rows"].items():

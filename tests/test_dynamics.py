@@ -65,6 +65,21 @@ def test_a_rope_moves_in_the_world_frame():
     assert torch.allclose(nxt[0] * dyn.std + dyn.mean, state + move, atol=1e-7)
 
 
+@pytest.mark.parametrize("heading", [0.0, 1.2, -2.9])
+def test_a_given_current_state_replaces_the_readout(heading):
+    """F given the current state adds its motion to that state, turned by that state's heading; the
+    readout is not read."""
+    g = StateGeometry.of(ROLLER, 3)
+    move = torch.tensor([0.05, 0.0, 0.1])
+    dyn = residual_model(g, torch.tensor([9.0, 9.0, 0.0]), move)  # a readout far off
+    given = torch.tensor([[0.1, -0.2, heading]])
+    nxt, _ = dyn(torch.zeros(3, 4), torch.zeros(3, 2), given)
+    physical = nxt * dyn.std + dyn.mean
+    expected = torch.tensor([0.1 + 0.05 * math.cos(heading), -0.2 + 0.05 * math.sin(heading),
+                             wrap(torch.tensor(heading + 0.1)).item()])
+    assert torch.allclose(physical, expected.expand(3, 3), atol=1e-6)
+
+
 def test_the_motion_scale_and_the_wrapped_loss():
     g = StateGeometry.of(ROLLER, 3)
     dyn = ForwardDynamics(4, 2, 3, 0, 8, "residual", g)

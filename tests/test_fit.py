@@ -307,6 +307,39 @@ def test_a_residual_forward_model_and_a_state_head_train_and_predict(tiny, tmp_p
     assert nxt.shape == (len(s), 5, s.shape[1]) and np.isfinite(nxt).all()
 
 
+def test_a_motion_trained_on_the_true_state_moves_with_a_given_chain(tmp_path):
+    """f_motion_state = true: G, D and the autoencoder as with the read-out state (F shares nothing with
+    them), F's motion changed; F given a chain moved on the table predicts its next state moved with it,
+    and a run whose F has no motion to add refuses a given state."""
+    from tests.train_data import write_tiny
+
+    data = write_tiny(tmp_path / "chain.h5", state_dim=6, action_dim=2, action_units=["m", "rad"])
+    base = dict(method="ndiv", ae_steps=10, steps=20, dynamics="residual_chain")
+    for name in ("read", "true"):
+        train(data, tmp_path / name, f_motion_state=name, **base)
+    read, true = (_final_models(tmp_path / n) for n in ("read", "true"))
+    for name in ("gen", "disc", "gen_ema", "ae"):
+        for key, value in read[name].items():
+            assert torch.equal(value, true[name][key]), f"{name}.{key}"
+    assert any(not torch.equal(v, true["dyn"][k]) for k, v in read["dyn"].items() if k.startswith("chain_net."))
+    run = load_run(tmp_path / "true")
+    s, img, _ = run.load_states(data)
+    actions = run.sample_actions(s, img, 4, rng=0)
+    run.f_current = "given"
+    shift = np.tile(np.array([0.3, -0.2], np.float32), 3)
+    here, there = run.predict_next_state(s, img, actions), run.predict_next_state(s + shift, img, actions)
+    assert np.allclose(there - here, shift, atol=1e-5)
+    run.f_current = "read"
+    assert not np.allclose(run.predict_next_state(s + shift, img, actions) - here, shift, atol=1e-3)
+    with pytest.raises(NdivError, match="one of read, given"):
+        run.f_current = "true"
+    train(data, tmp_path / "direct", method="ndiv", ae_steps=10, steps=10)
+    with pytest.raises(NdivError, match="cannot be given the current state"):
+        load_run(tmp_path / "direct").f_current = "given"
+    with pytest.raises(NdivError, match="needs a residual dynamics"):
+        TrainConfig(f_motion_state="true").check()
+
+
 def test_conditioning_noise_is_drawn_only_when_asked_for():
     feats = {"state": torch.randn(50, 16)}
     rows = torch.arange(50)

@@ -168,12 +168,47 @@ def test_propose_command_writes_json_and_picture_and_verifies(ball_run, ball_dir
     (["--state", "0", "--goal", "0.1"], "the goal has 1 numbers; this task's next state has 2"),
     (["--state", "0", "--goal", "0.1,x"], "--goal must be comma-separated numbers"),
     (["--state", "0", "--goal", "0.1,0.1", "--floor", "1"], "the plausibility floor is a quantile in [0, 1), got 1"),
+    (["--state", "0", "--goal", "0.1,0.1", "--f-current", "given"], "cannot be given the current state"),
+    (["--state", "0", "--goal", "0.1,0.1", "--f-current", "x"], "F's current state is one of read, given"),
 ])
 def test_propose_refuses_bad_input_in_one_line(ball_run, ball_dir, capsys, extra, message):
     argv = ["propose", "--run", str(ball_run.run_dir), "--data", str(ball_dir / "dense.h5")] + extra
     assert run_cli(app, "ndiv-train", argv) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ndiv-train: error:") and message in err[0]
+
+
+def test_another_runs_forward_model_predicts_and_is_named(ball_run, ball_dir, tmp_path, capsys):
+    """forward_from: a run's predictions become another run's F's (here the same run with F's weights
+    moved), and the answer names that F; a run of another file is refused."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from ndiv_train.sample import load_run
+
+    early = load_run(ball_run.run_dir)
+    with torch.no_grad():
+        for weight in early.nets["dyn"].parameters():
+            weight.add_(0.05)
+    states, images, _ = ball_run.load_states(ball_dir / "dense.h5", [0])
+    actions = ball_run.sample_actions(states, images, 20, rng=0)
+    own = ball_run.predict_next_state(states, images, actions)
+    borrowed = load_run(ball_run.run_dir)
+    borrowed.forward_from(early)
+    assert np.array_equal(borrowed.predict_next_state(states, images, actions),
+                          early.predict_next_state(states, images, actions))
+    assert not np.allclose(early.predict_next_state(states, images, actions), own)
+    assert borrowed.forward_model == {"run": str(early.run_dir), "current": "read"}
+    borrowed.forward_from(None)
+    assert np.array_equal(borrowed.predict_next_state(states, images, actions), own)
+    with pytest.raises(NdivError, match="predicts for runs of its own training file only"):
+        borrowed.forward_from(SimpleNamespace(data_path=tmp_path / "other.h5", run_dir="runs/other"))
+    out = tmp_path / "f.json"
+    argv = ["propose", "--run", str(ball_run.run_dir), "--data", str(ball_dir / "dense.h5"), "--state", "0",
+            "--goal", "0.1,0.1", "-m", "50", "--f-run", str(ball_run.run_dir), "--out", str(out)]
+    assert run_cli(app, "ndiv-train", argv) == 0, capsys.readouterr().err
+    assert json.loads(out.read_text())["forward_model"] == {"run": str(ball_run.run_dir), "current": "read"}
 
 
 def test_an_image_alone_proposes_but_cannot_be_verified(ball_run, ball_dir, tmp_path, capsys):

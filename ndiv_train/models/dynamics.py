@@ -238,15 +238,21 @@ class ForwardDynamics(nn.Module):
         """L2 of the readout against true states (readout_target)."""
         return (self.readout(feature) - readout_target(self.geometry, state, self.mean, self.std)).pow(2).mean()
 
-    def forward(self, feature: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """-> (next_state (..., S) standardised, next image feature (..., F_img); empty for low-dim runs)."""
+    def forward(self, feature: torch.Tensor, action: torch.Tensor,
+                current: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> (next_state (..., S) standardised, next image feature (..., F_img); empty for low-dim runs).
+        `current` (..., S), physical units: the current state given, in place of the readout's estimate
+        (residual forms only: the motion is added to it and, for a pose or a chain, turned by it)."""
         if feature.dim() == action.dim() - 1:
             feature = feature.unsqueeze(-2).expand(*action.shape[:-1], feature.shape[-1])
         out = self.net(torch.cat([feature, action], dim=-1))
         image_feature = out[..., self.state_dim:]
         if self.mode == "direct":
             return out[..., : self.state_dim], image_feature
-        current = self.read_state(feature).detach()  # the readout learns from its own loss only
+        if current is None:
+            current = self.read_state(feature).detach()  # the readout learns from its own loss only
+        else:
+            current = current.expand(*action.shape[:-1], current.shape[-1])
         move = (self.motion_net(action) if self.mode == "residual_action" else out[..., : self.state_dim]) * self.motion
         if self.mode == "residual_chain":
             a, b = self.geometry.chain

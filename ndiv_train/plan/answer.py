@@ -39,7 +39,7 @@ def proposal_answer(run, goal: Goal, props: Proposals, source: str, verified: di
     out = {"run": str(run.run_dir), "checkpoint_step": run.step, "method": run.method, "task": task, "state": source,
            "goal": {"target": _floats(goal.target), "fields": list(goal.fields) if goal.fields else None,
                     "point": goal.point, "tolerance": goal.tolerances(task)},
-           "candidates": props.candidates, "proposals": rows}
+           "forward_model": run.forward_model, "candidates": props.candidates, "proposals": rows}
     if verified is not None:
         out["verified"] = {"valid": int(np.sum(verified["valid"])), "at_goal": sum(r["at_goal"] for r in rows),
                            "of": len(rows)}
@@ -61,7 +61,8 @@ def interpolation_answer(run, path: dict, verified: dict | None = None) -> dict:
         if verified is not None:
             row |= {"simulated_next_state": _floats(verified["next_states"][i]), "valid": bool(verified["valid"][i])}
         points.append(row)
-    out = {"run": str(run.run_dir), "method": run.method, "task": run.info.task, "points": points}
+    out = {"run": str(run.run_dir), "method": run.method, "task": run.info.task, "forward_model": run.forward_model,
+           "points": points}
     if verified is not None:
         out["verified"] = {"valid": int(np.sum(verified["valid"])), "of": len(points)}
     return out

@@ -31,6 +31,7 @@ from ndiv_train.models.autoencoder import tensor_to_images
 from ndiv_train.train.runs import read_run_json
 
 CHUNK = 65536  # rows per forward pass when sampling
+F_CURRENT = ("read", "given")  # where F's current state comes from (TrainedRun.f_current)
 
 
 class TrainedRun:
@@ -50,6 +51,7 @@ class TrainedRun:
         self.nets = build_models(self.config, sizes).to(device).eval()
         restore(saved, self.nets)
         self.state_norm = Standardizer(saved["state_mean"].to(device), saved["state_std"].to(device))
+        self._f_current, self._f_run = "read", None
 
     # --- state features -----------------------------------------------------------------------
     @torch.no_grad()
@@ -117,17 +119,54 @@ class TrainedRun:
     def _dynamics(self, states, images, actions):
         feature = self.features(states, images, "f_enc" if "f_enc" in self.nets else "ae")
         actions = np.asarray(actions, np.float32)
+        current = None
+        if self.f_current == "given":
+            current = torch.as_tensor(np.asarray(states, np.float32), device=self.device)[:, None, :]
         for i in range(0, actions.shape[1], CHUNK):
-            yield self.nets["dyn"](feature, torch.as_tensor(actions[:, i:i + CHUNK], device=self.device))
+            yield self.nets["dyn"](feature, torch.as_tensor(actions[:, i:i + CHUNK], device=self.device), current)
+
+    @property
+    def f_current(self) -> str:
+        """Where F's current state comes from: "read" (its readout of the image, as in training) or
+        "given" (the low-dimensional state passed in: what F's motion model gives when the state is known)."""
+        return self._f_current
+
+    @f_current.setter
+    def f_current(self, value: str) -> None:
+        if value not in F_CURRENT:
+            raise NdivError(f"F's current state is one of {', '.join(F_CURRENT)}, got {value!r}")
+        if value == "given" and self.config.dynamics == "direct":
+            raise NdivError(f"{self.run_dir}'s F maps the feature straight to the next state (dynamics = direct): "
+                            "it cannot be given the current state")
+        self._f_current = value
+
+    def forward_from(self, other: "TrainedRun | None") -> None:
+        """Predict next states with another run's F (and its f_current), trained on the same file: every
+        row of a comparison ranked by one forward model. None: this run's own F again."""
+        if other is not None and other.data_path.resolve() != self.data_path.resolve():
+            raise NdivError(f"{other.run_dir} was trained on {other.data_path}, {self.run_dir} on {self.data_path}: "
+                            "a run's forward model predicts for runs of its own training file only")
+        self._f_run = other
+
+    @property
+    def forward_model(self) -> dict:
+        """Which F predicts for this run: {"run": its folder, "current": its f_current}."""
+        src = self if self._f_run is None else self._f_run
+        return {"run": str(src.run_dir), "current": src.f_current}
 
     def predict_next_state(self, states, images, actions) -> np.ndarray:
-        """(M, n, S) next states in physical units, through F, for normalised actions (M, n, A)."""
+        """(M, n, S) next states in physical units, through F, for normalised actions (M, n, A); F adds
+        its motion to the state it reads from the image, or to `states` with f_current = "given"."""
+        if self._f_run is not None:
+            return self._f_run.predict_next_state(states, images, actions)
         parts = [self.state_norm.inverse(s).cpu().numpy() for s, _ in self._dynamics(states, images, actions)]
         return np.concatenate(parts, axis=1)
 
     @torch.no_grad()
     def predict_next_image(self, states, images, actions) -> np.ndarray:
         """(M, n, H, W, 3) uint8 next images through F and the AE decoder (conv-encoder runs only)."""
+        if self._f_run is not None:
+            return self._f_run.predict_next_image(states, images, actions)
         if self.config.state_encoder != "conv":
             raise NdivError(f"{self.run_dir} uses the mlp state encoder: it predicts no images")
         parts = []

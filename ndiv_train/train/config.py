@@ -24,6 +24,7 @@ LR_DECAYS = ("none", "linear")
 DYNAMICS = ("direct", "residual", "residual_local", "residual_action", "residual_chain")
 F_ENCODERS = ("shared", "state")
 F_READOUTS = ("own", "encoder")
+F_MOTION_STATES = ("read", "true")
 NDIV_KERNELS = ("fused", "autograd")
 CONDITIONS = ("state", "none")
 REAL_ROWS = ("state", "pooled")
@@ -64,6 +65,9 @@ class TrainConfig:
     f_readout: str = "own"  # where a residual F reads the current state: own: its read-out MLP, trained in stage 2 on
     # the images whose state the file gives with a push (the training states and next states); encoder: F's own
     # encoder's stage-1 head (f_encoder = state), trained on every image, image-only states too, and frozen after
+    f_motion_state: str = "read"  # the current state a residual F's motion is trained from: read: its read-out of
+    # the image, as F predicts from an image; true: the file's state, as F predicts when the state is given (the
+    # read-out still trains as f_readout says; docs/planning.md)
     f_steps: int = 0  # > 0: F (and its read-out) train in the first f_steps stage-2 steps only, then stay as they are;
     # F draws no random numbers, so G, D and the cVAE are the same either way (0: every step)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
@@ -156,6 +160,10 @@ class TrainConfig:
         if self.f_readout == "encoder" and (self.f_encoder != "state" or self.dynamics == "direct"):
             raise NdivError("f_readout = encoder reads the state with F's own encoder: it needs f_encoder = state "
                             "and a residual dynamics")
+        if self.f_motion_state not in F_MOTION_STATES:
+            raise NdivError(f"unknown f_motion_state {self.f_motion_state!r} (choose one of {', '.join(F_MOTION_STATES)})")
+        if self.f_motion_state == "true" and self.dynamics == "direct":
+            raise NdivError("f_motion_state = true trains a motion added to the true state: it needs a residual dynamics")
         if self.f_encoder == "state" and self.state_encoder != "conv":
             raise NdivError("f_encoder = state is an image encoder: it needs state_encoder = conv")
         if self.dynamics not in DYNAMICS:

@@ -170,7 +170,8 @@ def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
     F needs no more rows than the baselines' 32 per state, however many the generative model draws."""
     rows = rows[:, : cfg.f_samples_per_state].reshape(-1)
     feature = feats["f_state"][data.state_index[rows]]
-    pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows])
+    current = data.states_state[data.state_index[rows]] if cfg.f_motion_state == "true" else None
+    pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows], current)
     target = data.state_norm.forward(data.next_state[rows])
     if cfg.dynamics != "direct":  # the motion, and the readout of the current state from every known image
         loss = unwrap(nets["dyn"]).loss(pred_state, target)
