@@ -1,0 +1,69 @@
+"""What the image costs F: its error on held-out states when it reads the current state off the image
+and when it is given the state (TrainedRun.f_current), for one run's samples re-simulated.
+
+    .venv/bin/python benchmarks/probe_f_current.py --dense data/rope/dense.h5 --samples runs/rope-ndiv-s0 \
+        --f-runs runs/rope-ndiv-s0 runs/rope-f-s0
+
+G of --samples draws --n actions at each test state (seed: the state's index); the task's simulator
+gives their true next states; each run of --f-runs predicts them through its F, reading the image and
+given the state (a run whose F maps the feature straight to the next state: reading only). Errors are
+evaluation/forward_error.py's, the code of Table 1's forward-model columns (mean particle or centre
+distance, cm; heading, degrees), beside `no-move` (the next state is the current one). The last line
+is one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ndiv_train.evaluation.forward_error import physical_error  # noqa: E402
+from ndiv_train.evaluation.truth import load_truth  # noqa: E402
+from ndiv_train.sample import load_run  # noqa: E402
+from scripts.evaluate_planning import simulators  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dense", type=Path, required=True)
+    parser.add_argument("--samples", type=Path, required=True, help="the run whose G draws the actions")
+    parser.add_argument("--f-runs", type=Path, nargs="+", required=True, help="the runs whose F predict")
+    parser.add_argument("--n", type=int, default=1000, help="actions per test state")
+    parser.add_argument("--states", type=int, help="test states to use (default: all)")
+    args = parser.parse_args()
+    truth = load_truth(args.dense, max_states=args.states)
+    layout = truth.info.state_layout
+    simulate, _ = simulators(truth)
+    sampler = load_run(args.samples)
+    predictors = {}
+    for path in args.f_runs:
+        run = load_run(path)
+        predictors[f"{path} read"] = (run, "read")
+        if run.config.dynamics != "direct":
+            predictors[f"{path} given"] = (run, "given")
+    errors: dict = {name: [] for name in [*predictors, "no-move"]}
+    for s, state in enumerate(truth.states):
+        actions = sampler.sample_actions(state.state[None], state.image[None], args.n, rng=s)
+        actual = np.asarray(simulate(state.state, sampler.denormalize(actions[0])), np.float64)
+        for name, (run, current) in predictors.items():
+            run.f_current = current
+            errors[name].append(physical_error(layout, run.predict_next_state(state.state[None], state.image[None],
+                                                                              actions)[0], actual))
+        errors["no-move"].append(physical_error(layout, np.repeat(state.state[None], len(actual), 0), actual))
+    table = {name: {k: float(np.mean([e[k] for e in per])) for k in per[0] if per[0][k] is not None}
+             for name, per in errors.items()}
+    base = table["no-move"]
+    for name, row in table.items():
+        cells = "  ".join(f"{k} {v:.3f} ({v / base[k]:.1%} of no-move)" for k, v in row.items())
+        print(f"{name:40s} {cells}")
+    print(json.dumps({"dense": str(args.dense), "samples": str(args.samples), "n": args.n,
+                      "states": len(truth.states), "errors": table}))
+
+
+if __name__ == "__main__":
+    main()
