@@ -72,7 +72,8 @@ def main(argv=None) -> int:
                         help="plausibility quantile below which candidates are not picked")
     parser.add_argument("--f-current", choices=F_CURRENT, default="read",
                         help="F's current state: read from the image, or the test state's own (given)")
-    parser.add_argument("--f-run", type=Path, help="a run whose F predicts for every row (default: each run's own)")
+    parser.add_argument("--f-runs", type=Path, nargs="+",
+                        help="runs whose F predicts for every row of their seed (default: each run's own F)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch and Warp device")
     args = parser.parse_args(argv)
@@ -84,14 +85,18 @@ def main(argv=None) -> int:
 
         truth = load_truth(args.dense, max_states=args.states)
         runs: dict = {}
-        f_run = None if args.f_run is None else load_run(args.f_run, device=args.device)
-        if f_run is not None:
+        f_runs = {}
+        for path in args.f_runs or []:
+            f_run = load_run(path, device=args.device)
             f_run.f_current = args.f_current
+            f_runs[f_run.config.seed] = f_run
         for path in sorted(args.runs):
             run = load_run(path, device=args.device)
-            if f_run is None:
+            if not f_runs:
                 run.f_current = args.f_current
-            run.forward_from(f_run)
+            elif run.config.seed not in f_runs:
+                raise NdivError(f"no run of seed {run.config.seed} among --f-runs to predict for {path}")
+            run.forward_from(f_runs.get(run.config.seed))
             runs.setdefault(row_name(run), []).append(run)
         if args.reference not in runs:
             raise NdivError(f"no {args.reference} run among --runs: random and replay are ranked by its F")
@@ -106,7 +111,7 @@ def main(argv=None) -> int:
                                    search_budgets=tuple(int(b) for b in args.search_budgets.split(",") if b),
                                    weight=args.weight, floor=args.floor)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
-                   "f_current": args.f_current, "f_run": None if f_run is None else str(args.f_run),
+                   "f_current": args.f_current, "f_runs": [str(p) for p in args.f_runs or []],
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}
         write_text_atomic(args.out, json.dumps(result, indent=1, sort_keys=True))
         for name, seeds in result["rows"].items():

@@ -211,6 +211,20 @@ def test_another_runs_forward_model_predicts_and_is_named(ball_run, ball_dir, tm
     assert json.loads(out.read_text())["forward_model"] == {"run": str(ball_run.run_dir), "current": "read"}
 
 
+def test_the_planning_script_ranks_with_the_f_runs_of_each_seed(ball_run, ball_dir, tmp_path, capsys):
+    from scripts.evaluate_planning import main
+
+    out = tmp_path / "planning.json"
+    base = ["--dense", str(ball_dir / "dense.h5"), "--runs", str(ball_run.run_dir), "--reference", ball_run.method,
+            "--budgets", "10", "--search-budgets", "", "--goals", "2", "--out", str(out)]
+    assert main(base + ["--f-runs", str(ball_run.run_dir)]) == 0, capsys.readouterr().err
+    data = json.loads(out.read_text())
+    assert data["f_runs"] == [str(ball_run.run_dir)] and data["f_current"] == "read"
+    assert main(base + ["--f-current", "given"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot be given the current state" in err[0]
+
+
 def test_an_image_alone_proposes_but_cannot_be_verified(ball_run, ball_dir, tmp_path, capsys):
     from ndiv_data import render
 
@@ -313,7 +327,10 @@ def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path)
     path.write_text(json.dumps(data))
     text = "\n".join(planning_markdown([read_planning(path)]))
     assert "tolerance 2 cm and 10 deg" in text and "| ndiv | 0.600 ± 0.141 / 0.800 ± 0.000 |" in text
-    assert "| ndiv | 1.000 / 1.000 |" in text
+    assert "| ndiv | 1.000 / 1.000 |" in text and "F given" not in text
+    path.write_text(json.dumps(data | {"f_current": "given", "f_runs": ["runs/f-s0"]}))
+    text = "\n".join(planning_markdown([read_planning(path)]))
+    assert "; F given the test state (not reading the image); every row ranked by the F of `runs/f-s0`;" in text
 
 
 def test_a_goal_may_give_only_the_part_that_counts():

@@ -15,6 +15,16 @@ BASELINES = ("vae", "gan")
 ORACLE_GAP = 0.15  # success@k within this of the oracle's counts as near the ceiling (issue target)
 
 
+def _forward_note(data: dict) -> str:
+    """How F ranked the candidates, where it was not each run's own F reading the image."""
+    notes = []
+    if data.get("f_current", "read") == "given":
+        notes.append("F given the test state (not reading the image)")
+    if data.get("f_runs"):
+        notes.append("every row ranked by the F of " + ", ".join(f"`{p}`" for p in data["f_runs"]))
+    return "".join(f"; {n}" for n in notes)
+
+
 def read_planning(path) -> dict:
     try:
         data = json.loads(Path(path).read_text())
@@ -79,7 +89,7 @@ def planning_markdown(planning: list[dict]) -> list[str]:
         out += [f"## {data['task']}", "",
                 f"{data['num_states']} states x {data['goals_per_state']} goals, k = {k}, tolerance {tol}, "
                 f"plausibility weight {data.get('weight', 0):g}, floor {data.get('floor', 0):g}, separation "
-                f"{data.get('separation', 0):g}; success@1 / success@{k}:", ""]
+                f"{data.get('separation', 0):g}{_forward_note(data)}; success@1 / success@{k}:", ""]
         budgets = list(map(str, data["budgets"]))
         head = "| row | " + " | ".join(f"M = {int(m):,}" for m in budgets) + " |"
         names = [r for r in ORDER if r in rows] + sorted(r for r in rows if r not in ORDER)
