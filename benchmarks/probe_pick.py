@@ -59,6 +59,8 @@ def main() -> None:
     parser.add_argument("--floors", default="0,0.25,0.5")
     parser.add_argument("--search", action="store_true", help="also the latent search's candidates")
     parser.add_argument("--seed", type=int, default=1, help="the goals' seed (the evaluation's is 0)")
+    parser.add_argument("--f-current", default="read", help="F's current state: read (the image) or given")
+    parser.add_argument("--f-runs", type=Path, nargs="+", help="runs whose F ranks the runs of their seed")
     args = parser.parse_args()
     truth = load_truth(args.dense, max_states=args.states)
     layout = truth.info.state_layout
@@ -69,8 +71,17 @@ def main() -> None:
     sources = ["drawn"] + (["search"] if args.search else [])
     table = {(src, v): [] for src in sources for v in variants}  # per run, per state: scores
     t0 = time.time()
+    f_runs = {}
+    for path in args.f_runs or []:
+        f_run = load_run(path)
+        f_run.f_current = args.f_current
+        f_runs[f_run.config.seed] = f_run
     for path in sorted(args.runs):
         run = load_run(path)
+        if f_runs:
+            run.forward_from(f_runs[run.config.seed])
+        else:
+            run.f_current = args.f_current
         per_run = {key: [] for key in table}
         for s, state in enumerate(truth.states):
             rng = np.random.default_rng([args.seed, s])
@@ -97,6 +108,7 @@ def main() -> None:
         print(f"{src:7s} {sep:5.2f} {floor:5.2f}  {mean['success@1']:9.3f}  {mean['success@k']:9.3f}  "
               f"{mean['all_valid@k']:11.3f}  {mean['valid@1']:7.3f}  {mean['spread']:6.3f}")
     print(json.dumps({"dense": str(args.dense), "runs": [str(r) for r in args.runs], "m": args.m, "k": args.k,
+                      "f_current": args.f_current, "f_runs": [str(r) for r in args.f_runs or []],
                       "seed": args.seed, "goals_per_state": goals_n, "rows": rows}))
 
 
