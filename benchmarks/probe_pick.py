@@ -26,7 +26,7 @@ from ndiv_train.evaluation.planning import GOALS, SINGLE_STATE_GOALS, draw_goals
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 from ndiv_train.plan import Goal, draw_candidates, goal_distance, pick, search_candidates  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
-from scripts.evaluate_planning import simulators  # noqa: E402
+from scripts.evaluate_planning import forward_runs, rank_with, simulators  # noqa: E402
 
 
 def spread(normalized: np.ndarray) -> float:
@@ -71,17 +71,10 @@ def main() -> None:
     sources = ["drawn"] + (["search"] if args.search else [])
     table = {(src, v): [] for src in sources for v in variants}  # per run, per state: scores
     t0 = time.time()
-    f_runs = {}
-    for path in args.f_runs or []:
-        f_run = load_run(path)
-        f_run.f_current = args.f_current
-        f_runs[f_run.config.seed] = f_run
+    f_runs = forward_runs(args.f_runs, args.f_current)
     for path in sorted(args.runs):
         run = load_run(path)
-        if f_runs:
-            run.forward_from(f_runs[run.config.seed])
-        else:
-            run.f_current = args.f_current
+        rank_with(run, f_runs, args.f_current)
         per_run = {key: [] for key in table}
         for s, state in enumerate(truth.states):
             rng = np.random.default_rng([args.seed, s])

@@ -54,6 +54,28 @@ def simulators(truth, device: str = "cpu"):
     return simulate, outcome_valid
 
 
+def forward_runs(paths, current: str, device: str = "cpu") -> dict:
+    """{seed: run} of the runs whose F is to predict for the runs of their seed, F's current state set."""
+    from ndiv_train.sample import load_run
+
+    out = {}
+    for path in paths or []:
+        run = load_run(path, device=device)
+        run.f_current = current
+        out[run.config.seed] = run
+    return out
+
+
+def rank_with(run, f_runs: dict, current: str) -> None:
+    """Have `run` predict with the F of its seed's run in f_runs, or (none given) its own F from `current`."""
+    if not f_runs:
+        run.f_current = current
+        return
+    if run.config.seed not in f_runs:
+        raise NdivError(f"no run of seed {run.config.seed} among the F runs to predict for {run.run_dir}")
+    run.forward_from(f_runs[run.config.seed])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dense", type=Path, required=True, help="dense.h5: the test states and the goals")
@@ -85,18 +107,10 @@ def main(argv=None) -> int:
 
         truth = load_truth(args.dense, max_states=args.states)
         runs: dict = {}
-        f_runs = {}
-        for path in args.f_runs or []:
-            f_run = load_run(path, device=args.device)
-            f_run.f_current = args.f_current
-            f_runs[f_run.config.seed] = f_run
+        f_runs = forward_runs(args.f_runs, args.f_current, args.device)
         for path in sorted(args.runs):
             run = load_run(path, device=args.device)
-            if not f_runs:
-                run.f_current = args.f_current
-            elif run.config.seed not in f_runs:
-                raise NdivError(f"no run of seed {run.config.seed} among --f-runs to predict for {path}")
-            run.forward_from(f_runs.get(run.config.seed))
+            rank_with(run, f_runs, args.f_current)
             runs.setdefault(row_name(run), []).append(run)
         if args.reference not in runs:
             raise NdivError(f"no {args.reference} run among --runs: random and replay are ranked by its F")
