@@ -26,6 +26,7 @@ from ndiv_train.evaluation.planning import GOALS, SINGLE_STATE_GOALS, draw_goals
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 from ndiv_train.plan import Goal, draw_candidates, goal_distance, pick, search_candidates  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
+from ndiv_train.sample.trained_run import F_CURRENT  # noqa: E402
 from scripts.evaluate_planning import forward_runs, rank_with, simulators  # noqa: E402
 
 
@@ -59,7 +60,8 @@ def main() -> None:
     parser.add_argument("--floors", default="0,0.25,0.5")
     parser.add_argument("--search", action="store_true", help="also the latent search's candidates")
     parser.add_argument("--seed", type=int, default=1, help="the goals' seed (the evaluation's is 0)")
-    parser.add_argument("--f-current", default="read", help="F's current state: read (the image) or given")
+    parser.add_argument("--f-current", choices=F_CURRENT, default="read",
+                        help="F's current state: read (the image) or given")
     parser.add_argument("--f-runs", type=Path, nargs="+", help="runs whose F ranks the runs of their seed")
     args = parser.parse_args()
     truth = load_truth(args.dense, max_states=args.states)
