@@ -6,7 +6,8 @@ and when it is given the state (TrainedRun.f_current), for one run's samples re-
 
 G of --samples draws --n actions at each test state (seed: the state's index); the task's simulator
 gives their true next states; each run of --f-runs predicts them through its F, reading the image and
-given the state (a run whose F maps the feature straight to the next state: reading only). Errors are
+given the state (a run whose F maps the feature straight to the next state: reading only), and for a
+chain (rope) reading the image with its read-out fitted to it (f_current = fitted). Errors are
 evaluation/forward_error.py's, the code of Table 1's forward-model columns (mean particle or centre
 distance, cm; heading, degrees), beside `no-move` (the next state is the current one). The last line
 is one JSON object.
@@ -46,6 +47,11 @@ def main() -> None:
         predictors[f"{path} read"] = (run, "read")
         if run.config.dynamics != "direct":
             predictors[f"{path} given"] = (run, "given")
+        if run.nets["dyn"].geometry.chain is not None and run.config.dynamics != "direct":
+            predictors[f"{path} fitted"] = (run, "fitted")
+    for run, current in predictors.values():  # every test state fitted at once (the run keeps the fits)
+        if current == "fitted":
+            run.fitted_states(np.stack([state.image for state in truth.states]))
     errors: dict = {name: [] for name in [*predictors, "no-move"]}
     for s, state in enumerate(truth.states):
         actions = sampler.sample_actions(state.state[None], state.image[None], args.n, rng=s)

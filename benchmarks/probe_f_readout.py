@@ -1,6 +1,6 @@
 """How well does a run's forward model read the CURRENT state off an image? F's own read-out, in cm / deg.
 
-    .venv/bin/python benchmarks/probe_f_readout.py RUN DENSE [--train-states 500]
+    .venv/bin/python benchmarks/probe_f_readout.py RUN DENSE [--train-states 500] [--fitted]
 
 For a run with the residual forward model (`dynamics = residual` or `residual_action`), F's prediction
 is the current state read out of the image plus the predicted motion, so its error on held-out states
@@ -26,11 +26,11 @@ from ndiv_train.evaluation.forward_error import physical_error  # noqa: E402
 from ndiv_train.sample.trained_run import TrainedRun, load_run  # noqa: E402
 
 
-def readout_error(run: TrainedRun, path, rows=None) -> dict:
+def readout_error(run: TrainedRun, path, rows=None, fitted: bool = False) -> dict:
     states, images, _ = TrainedRun.load_states(path, rows)
     feature = run.features(states, images, "f_enc" if "f_enc" in run.nets else "ae")
     with torch.no_grad():
-        estimate = run.nets["dyn"].read_state(feature).cpu().numpy()
+        estimate = run.fitted_states(images, feature) if fitted else run.nets["dyn"].read_state(feature).cpu().numpy()
     return physical_error(run.info.state_layout, estimate, states) | {"states": len(states)}
 
 
@@ -39,6 +39,8 @@ def main(argv=None) -> int:
     parser.add_argument("run", type=Path)
     parser.add_argument("dense", type=Path)
     parser.add_argument("--train-states", type=int, default=500)
+    parser.add_argument("--fitted", action="store_true",
+                        help="also the held-out read-out fitted to the image (a chain: f_current = fitted)")
     args = parser.parse_args(argv)
     run = load_run(args.run)
     if run.config.dynamics == "direct":
@@ -47,12 +49,14 @@ def main(argv=None) -> int:
     out = {"run": str(args.run), "f_encoder": run.config.f_encoder, "f_width": run.config.f_width,
            "held_out": readout_error(run, args.dense),
            "train": readout_error(run, run.data_path, np.arange(min(args.train_states, run.info.acting_states)))}
+    if args.fitted:
+        out["held_out_fitted"] = readout_error(run, args.dense, fitted=True)
     evaluation = args.run / "eval.json"
     if evaluation.exists():
         rows = json.loads(evaluation.read_text())["rows"]
         out["eval"] = {name: {k: v for k, v in row.items() if k.startswith(("fwd_", "nomove_"))}
                        for name, row in rows.items() if "fwd_pos_cm" in row}
-    for part in ("held_out", "train"):
+    for part in ("held_out", "train", "held_out_fitted")[:3 if args.fitted else 2]:
         print(part, ", ".join(f"{k} {v:.2f}" for k, v in out[part].items() if isinstance(v, float)))
     print(json.dumps(out))
     return 0

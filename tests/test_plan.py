@@ -331,6 +331,9 @@ def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path)
     path.write_text(json.dumps(data | {"f_current": "given", "f_runs": ["runs/f-s0"]}))
     text = "\n".join(planning_markdown([read_planning(path)]))
     assert "; F given the test state (not reading the image); every row ranked by the F of `runs/f-s0`;" in text
+    path.write_text(json.dumps(data | {"f_current": "fitted"}))
+    text = "\n".join(planning_markdown([read_planning(path)]))
+    assert "; F's read-out of the rope fitted to the image (the image alone);" in text
 
 
 def test_a_goal_may_give_only_the_part_that_counts():
@@ -363,3 +366,12 @@ def test_the_latent_search_spends_exactly_m_candidates_on_gs_own_outputs(ball_ru
     assert np.array_equal(a.z[:51], ball_run.draw_latents(1, 51, np.random.default_rng(4))[0])
     with pytest.raises(NdivError, match="search must be one of latent, sample"):
         propose(ball_run, states[0], images[0], goal, m=10, search="grid")
+
+
+def test_an_f_without_a_motion_to_add_refuses_a_fitted_state(ball_run):
+    from ndiv_train.sample import load_run
+
+    run = load_run(ball_run.run_dir)  # dynamics = direct
+    with pytest.raises(NdivError, match="cannot be given the current state"):
+        run.f_current = "fitted"
+    assert run.f_current == "read"

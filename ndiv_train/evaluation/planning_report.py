@@ -18,8 +18,11 @@ ORACLE_GAP = 0.15  # success@k within this of the oracle's counts as near the ce
 def _forward_note(data: dict) -> str:
     """How F ranked the candidates, where it was not each run's own F reading the image."""
     notes = []
-    if data.get("f_current", "read") == "given":
+    current = data.get("f_current", "read")
+    if current == "given":
         notes.append("F given the test state (not reading the image)")
+    elif current == "fitted":
+        notes.append("F's read-out of the rope fitted to the image (the image alone)")
     if data.get("f_runs"):
         notes.append("every row ranked by the F of " + ", ".join(f"`{p}`" for p in data["f_runs"]))
     return "".join(f"; {n}" for n in notes)

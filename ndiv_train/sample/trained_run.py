@@ -16,6 +16,7 @@ Everything runs under torch.no_grad in eval mode; `rng` is a numpy Generator or 
 """
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +29,11 @@ from ndiv_train.train.config import config_from_dict
 from ndiv_train.train.data import Standardizer
 from ndiv_train.models import Sizes, ae_input, build_models, condition_on, draw_latents_numpy, latent_prior
 from ndiv_train.models.autoencoder import tensor_to_images
+from ndiv_train.sample import chain_fit
 from ndiv_train.train.runs import read_run_json
 
 CHUNK = 65536  # rows per forward pass when sampling
-F_CURRENT = ("read", "given")  # where F's current state comes from (TrainedRun.f_current)
+F_CURRENT = ("read", "given", "fitted")  # where F's current state comes from (TrainedRun.f_current)
 
 
 class TrainedRun:
@@ -52,6 +54,7 @@ class TrainedRun:
         restore(saved, self.nets)
         self.state_norm = Standardizer(saved["state_mean"].to(device), saved["state_std"].to(device))
         self._f_current, self._f_run = "read", None
+        self._look, self._fitted = None, {}  # chain_fit's appearance of the training file; fits by image
 
     # --- state features -----------------------------------------------------------------------
     @torch.no_grad()
@@ -122,22 +125,65 @@ class TrainedRun:
         current = None
         if self.f_current == "given":
             current = torch.as_tensor(np.asarray(states, np.float32), device=self.device)[:, None, :]
+        elif self.f_current == "fitted":
+            current = torch.as_tensor(self.fitted_states(images, feature), device=self.device)[:, None, :]
         for i in range(0, actions.shape[1], CHUNK):
             yield self.nets["dyn"](feature, torch.as_tensor(actions[:, i:i + CHUNK], device=self.device), current)
 
+    @torch.no_grad()
+    def fitted_states(self, images, feature=None) -> np.ndarray:
+        """(M, S) physical units: F's read-out of each image, its chain then fitted to the image by render
+        and compare (sample/chain_fit.py; f_current = "fitted"). Fits are kept by image, so planning many
+        goals at one state fits it once."""
+        images = np.asarray(images, np.uint8)
+        if feature is None:
+            feature = self.features(np.zeros((len(images), self.info.state_dim), np.float32), images, "f_enc"
+                                    if "f_enc" in self.nets else "ae")
+        read = self.nets["dyn"].read_state(feature).cpu().numpy()
+        a, b = self.nets["dyn"].geometry.chain
+        keys = [hashlib.sha1(img.tobytes()).hexdigest() for img in images]
+        todo = [i for i, k in enumerate(keys) if k not in self._fitted]
+        if todo:
+            look, rest = self._appearance()
+            chains = chain_fit.fit_chain(images[todo], read[todo, a:b].reshape(len(todo), -1, 2), look, rest)
+            self._fitted |= {keys[i]: c.ravel() for i, c in zip(todo, chains)}
+        read[:, a:b] = np.stack([self._fitted[k] for k in keys])
+        return read
+
+    def _appearance(self):
+        """chain_fit's appearance, calibrated on the training file's last states (its image-only states
+        when it has them), and the chain's segment length there (the median)."""
+        if self._look is None:
+            a, b = self.nets["dyn"].geometry.chain
+            with NdivDataset(self.data_path) as ds:
+                n = len(ds.array("states/id"))
+                rows = np.arange(max(0, n - chain_fit.CALIBRATION_IMAGES), n)
+                images, states = ds.array("states/image")[rows], ds.array("states/state")[rows]
+            chains = states[:, a:b].reshape(len(states), -1, 2)
+            params = self.info.sim_params
+            rest = float(np.median(np.linalg.norm(np.diff(chains, axis=1), axis=-1)))
+            self._look = (chain_fit.calibrate(images, chains, float(params["half_extent"]),
+                                              float(params.get("width", rest))), rest)
+        return self._look
+
     @property
     def f_current(self) -> str:
-        """Where F's current state comes from: "read" (its readout of the image, as in training) or
-        "given" (the low-dimensional state passed in: what F's motion model gives when the state is known)."""
+        """Where F's current state comes from: "read" (its readout of the image, as in training), "given"
+        (the low-dimensional state passed in: what F's motion model gives when the state is known) or
+        "fitted" (a chain's readout fitted to the image by render and compare: the image alone, read to a
+        fraction of a pixel; sample/chain_fit.py)."""
         return self._f_current
 
     @f_current.setter
     def f_current(self, value: str) -> None:
         if value not in F_CURRENT:
             raise NdivError(f"F's current state is one of {', '.join(F_CURRENT)}, got {value!r}")
-        if value == "given" and self.config.dynamics == "direct":
+        if value != "read" and self.config.dynamics == "direct":
             raise NdivError(f"{self.run_dir}'s F maps the feature straight to the next state (dynamics = direct): "
                             "it cannot be given the current state")
+        if value == "fitted" and (self.nets["dyn"].geometry.chain is None or self.config.state_encoder != "conv"):
+            raise NdivError(f"f_current = fitted fits a chain (the rope) to its image: {self.run_dir}'s states "
+                            "are not a chain read from images")
         self._f_current = value
 
     def forward_from(self, other: "TrainedRun | None") -> None:
