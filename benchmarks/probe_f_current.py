@@ -29,6 +29,20 @@ from ndiv_train.sample import load_run  # noqa: E402
 from scripts.evaluate_planning import simulators  # noqa: E402
 
 
+def slide(state: np.ndarray, chain: tuple[int, int], arc: float) -> np.ndarray:
+    """The state with its chain slid `arc` m along itself (towards its last point): each point moved to
+    the chain's point `arc` further on, the last segment extended past the end."""
+    a, b = chain
+    points = state[a:b].reshape(-1, 2).astype(np.float64)
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    at = np.concatenate([[0.0], np.cumsum(seg)]) + arc
+    i = np.clip(np.searchsorted(np.cumsum(seg), at, side="right"), 0, len(seg) - 1)
+    t = (at - np.concatenate([[0.0], np.cumsum(seg)])[i]) / seg[i]
+    out = state.copy()
+    out[a:b] = (points[i] + t[:, None] * (points[i + 1] - points[i])).ravel()
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dense", type=Path, required=True)
@@ -36,6 +50,9 @@ def main() -> None:
     parser.add_argument("--f-runs", type=Path, nargs="+", required=True, help="the runs whose F predict")
     parser.add_argument("--n", type=int, default=1000, help="actions per test state")
     parser.add_argument("--states", type=int, help="test states to use (default: all)")
+    parser.add_argument("--slide", type=float, nargs="*", default=[],
+                        help="cm: also F given the chain slid this far along itself (how F's error grows "
+                             "with a read-out's error along the rope, the fit's largest part)")
     args = parser.parse_args()
     truth = load_truth(args.dense, max_states=args.states)
     layout = truth.info.state_layout
@@ -49,16 +66,20 @@ def main() -> None:
             predictors[f"{path} given"] = (run, "given")
         if run.nets["dyn"].geometry.chain is not None and run.config.dynamics != "direct":
             predictors[f"{path} fitted"] = (run, "fitted")
+            predictors |= {f"{path} given, slid {cm:g} cm": (run, cm) for cm in args.slide}
     for run, current in predictors.values():  # every test state fitted at once (the run keeps the fits)
-        if current == "fitted":
+        if isinstance(current, str) and current == "fitted":
             run.fitted_states(np.stack([state.image for state in truth.states]))
     errors: dict = {name: [] for name in [*predictors, "no-move"]}
     for s, state in enumerate(truth.states):
         actions = sampler.sample_actions(state.state[None], state.image[None], args.n, rng=s)
         actual = np.asarray(simulate(state.state, sampler.denormalize(actions[0])), np.float64)
         for name, (run, current) in predictors.items():
+            here = state.state
+            if not isinstance(current, str):  # a slide, cm
+                here, current = slide(state.state, run.nets["dyn"].geometry.chain, 0.01 * current), "given"
             run.f_current = current
-            errors[name].append(physical_error(layout, run.predict_next_state(state.state[None], state.image[None],
+            errors[name].append(physical_error(layout, run.predict_next_state(here[None], state.image[None],
                                                                               actions)[0], actual))
         errors["no-move"].append(physical_error(layout, np.repeat(state.state[None], len(actual), 0), actual))
     table = {name: {k: float(np.mean([e[k] for e in per])) for k in per[0] if per[0][k] is not None}
