@@ -1,17 +1,19 @@
 """Render and compare: a chain state (the rope) fitted to its image, from F's read-out.
 
-F's learned read-out of a held-out rope is ~2-2.6 cm off per particle (docs/results.md), while a
+F's learned read-out of a held-out rope is 2.0-2.6 cm off per particle (docs/results.md), while a
 64 x 64 image holds the rope to a fraction of its 1.7 cm pixels. `fit_chain` moves the chain's points
-until a soft rendering of them matches the image: the rope a stroke, its first point (the marked end)
-a dot, over the table (specs/tasks.md, "Images"). It compares the two blurred, coarse to fine, with
-Adam, and after every step projects each segment back to its rest length, since the rope barely
-stretches (more than 1% is outside the outcome limits). On rope's held-out states it reads the rope
-0.4 cm off from an initial read-out 2.6 cm off ("Rope's forward model", docs/results.md).
+until a soft rendering of them matches the image: the rope a stroke with flat ends, its first point
+(the marked end) a dot drawn over it (specs/tasks.md, "Images"). It compares the two blurred, coarse to
+fine, with Adam, and after every step projects each segment back to its rest length, since the rope
+barely stretches (more than 1% is outside the outcome limits). On rope's held-out states it reads the
+rope 0.42-0.48 cm off per particle, by seed ("Rope's forward model", docs/results.md).
 
 What the image shows is calibrated once, from training images whose states are known (`calibrate`):
-the table's, the rope's and the end's colours, the stroke's and the dot's widths in pixels, and the
-softness of their edges. The view is the spec's: the table and an 8% margin. Pixels the model does not
-draw (the keep-out disc, the floor) cost a constant wherever the rope is not, so they do not pull it.
+the table's, the rope's, the end's and the keep-out disc's colours, the stroke's and the dot's widths
+in pixels, and the softness of their edges. The view is the spec's: the table and an 8% margin. Both
+drawings are compared as coverage: each pixel's colour is unmixed into how much rope and how much dot
+it shows over the table, with the disc's colour as a third component, so the disc, the table's rim
+and the floor show no rope and do not pull it.
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ VIEW_MARGIN = 1.08  # specs/tasks.md: the table fills the view with an 8% margin
 SCHEDULE = ((3.0, 150), (2.0, 150), (1.0, 150), (0.5, 100))  # (blur sigma in pixels, Adam steps), coarse to fine
 CALIBRATION_IMAGES = 16
 STEP = 0.1  # Adam's step, in pixels per pixel of blur: finer blur, finer steps
-STEP_FLOOR = 0.5
+STEP_FLOOR = 0.5  # blur below this (a sigma-0 stage) steps as this blur does
 OTHER_COLOUR_GAP = 0.1  # a pixel this far from the table's colour (RGB in [0, 1]) is not the table
 
 
