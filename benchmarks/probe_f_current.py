@@ -35,9 +35,10 @@ def slide(state: np.ndarray, chain: tuple[int, int], arc: float) -> np.ndarray:
     a, b = chain
     points = state[a:b].reshape(-1, 2).astype(np.float64)
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    at = np.concatenate([[0.0], np.cumsum(seg)]) + arc
-    i = np.clip(np.searchsorted(np.cumsum(seg), at, side="right"), 0, len(seg) - 1)
-    t = (at - np.concatenate([[0.0], np.cumsum(seg)])[i]) / seg[i]
+    start = np.concatenate([[0.0], np.cumsum(seg)])  # each point's arc length
+    at = start + arc
+    i = np.clip(np.searchsorted(start[1:], at, side="right"), 0, len(seg) - 1)
+    t = (at - start[i]) / seg[i]
     out = state.copy()
     out[a:b] = (points[i] + t[:, None] * (points[i + 1] - points[i])).ravel()
     return out
@@ -58,26 +59,24 @@ def main() -> None:
     layout = truth.info.state_layout
     simulate, _ = simulators(truth)
     sampler = load_run(args.samples)
-    predictors = {}
+    predictors = {}  # name: (run, its f_current, how far the given chain is slid, cm)
     for path in args.f_runs:
         run = load_run(path)
-        predictors[f"{path} read"] = (run, "read")
+        predictors[f"{path} read"] = (run, "read", 0.0)
         if run.config.dynamics != "direct":
-            predictors[f"{path} given"] = (run, "given")
-        if run.nets["dyn"].geometry.chain is not None and run.config.dynamics != "direct":
-            predictors[f"{path} fitted"] = (run, "fitted")
-            predictors |= {f"{path} given, slid {cm:g} cm": (run, cm) for cm in args.slide}
-    for run, current in predictors.values():  # every test state fitted at once (the run keeps the fits)
-        if isinstance(current, str) and current == "fitted":
+            predictors[f"{path} given"] = (run, "given", 0.0)
+            if run.nets["dyn"].geometry.chain is not None:
+                predictors[f"{path} fitted"] = (run, "fitted", 0.0)
+                predictors |= {f"{path} given, slid {cm:g} cm": (run, "given", cm) for cm in args.slide}
+    for run, current, _ in predictors.values():  # every test state fitted at once (the run keeps the fits)
+        if current == "fitted":
             run.fitted_states(np.stack([state.image for state in truth.states]))
     errors: dict = {name: [] for name in [*predictors, "no-move"]}
     for s, state in enumerate(truth.states):
         actions = sampler.sample_actions(state.state[None], state.image[None], args.n, rng=s)
         actual = np.asarray(simulate(state.state, sampler.denormalize(actions[0])), np.float64)
-        for name, (run, current) in predictors.items():
-            here = state.state
-            if not isinstance(current, str):  # a slide, cm
-                here, current = slide(state.state, run.nets["dyn"].geometry.chain, 0.01 * current), "given"
+        for name, (run, current, cm) in predictors.items():
+            here = slide(state.state, run.nets["dyn"].geometry.chain, 0.01 * cm) if cm else state.state
             run.f_current = current
             errors[name].append(physical_error(layout, run.predict_next_state(here[None], state.image[None],
                                                                               actions)[0], actual))

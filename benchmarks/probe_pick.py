@@ -61,7 +61,7 @@ def main() -> None:
     parser.add_argument("--search", action="store_true", help="also the latent search's candidates")
     parser.add_argument("--seed", type=int, default=1, help="the goals' seed (the evaluation's is 0)")
     parser.add_argument("--f-current", choices=F_CURRENT, default="read",
-                        help="F's current state: read (the image) or given")
+                        help="F's current state: read (the image), given or fitted")
     parser.add_argument("--f-runs", type=Path, nargs="+", help="runs whose F ranks the runs of their seed")
     args = parser.parse_args()
     truth = load_truth(args.dense, max_states=args.states)

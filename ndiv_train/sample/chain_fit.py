@@ -46,6 +46,11 @@ class Appearance:
     view_half: float  # m: the image shows [-view_half, view_half]^2
     table_half: float  # m: the table is [-table_half, table_half]^2
 
+    @property
+    def pixel(self) -> float:
+        """m: one pixel's width."""
+        return 2.0 * self.view_half / self.size
+
     def shape(self) -> list[torch.Tensor]:
         return [self.half_width, self.end_radius, self.softness]
 
@@ -87,8 +92,7 @@ def coverage(images, look: Appearance, grid: torch.Tensor) -> torch.Tensor:
     rgb = to_unit(images) - look.table
     basis = torch.stack([look.body, look.end, look.other], 1) - look.table[:, None]  # (3, 3)
     mix = rgb.reshape(-1, 3) @ torch.linalg.pinv(basis).T
-    pixel = 2.0 * look.view_half / look.size
-    on_table = (grid.abs() < look.table_half - pixel).all(-1).to(rgb.dtype)
+    on_table = (grid.abs() < look.table_half - look.pixel).all(-1).to(rgb.dtype)
     return (mix[:, :2].clamp(0, 1).reshape(len(rgb), -1, 2) * on_table[None, :, None]).reshape(*rgb.shape[:3], 2)
 
 
@@ -96,7 +100,7 @@ def soft_render(points: torch.Tensor, look: Appearance, grid: torch.Tensor) -> t
     """(B, H, W, 2) the coverage of the chains' stroke (its ends flat) and of their first point's dot: it
     ramps linearly over `softness` pixels at their edges; the dot is drawn over the stroke, as the task's
     renderer does."""
-    pixel = 2.0 * look.view_half / look.size
+    pixel = look.pixel
     soft = look.softness.abs().clamp_min(0.2)
     stroke = segment_distance(grid, points, look.half_width * pixel) / pixel
     body = ((look.half_width - stroke) / soft + 0.5).clamp(0, 1)
@@ -176,7 +180,7 @@ def calibrate(images, chains, table_half: float, width: float, steps: int = 200)
 def fit_chain(images, init, look: Appearance, rest: float, schedule=SCHEDULE) -> np.ndarray:
     """(B, P, 2) m: the chains of `images` (B, H, W, 3) uint8, from `init` (B, P, 2) m (F's read-out),
     fitted by render and compare with segments held at `rest` m."""
-    grid, pixel = pixel_centres(look.size, look.view_half), 2.0 * look.view_half / look.size
+    grid, pixel = pixel_centres(look.size, look.view_half), look.pixel
     obs = coverage(images, look, grid)
     points = torch.as_tensor(np.asarray(init), dtype=torch.float32).clone()
     points.requires_grad_(True)

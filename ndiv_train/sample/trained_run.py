@@ -118,9 +118,14 @@ class TrainedRun:
                  for i in range(0, actions.shape[1], CHUNK)]
         return np.concatenate(parts, axis=1)
 
+    @property
+    def _f_encoder(self) -> str:
+        """The encoder F reads: its own ("f_enc") when the run has one, else the autoencoder."""
+        return "f_enc" if "f_enc" in self.nets else "ae"
+
     @torch.no_grad()
     def _dynamics(self, states, images, actions):
-        feature = self.features(states, images, "f_enc" if "f_enc" in self.nets else "ae")
+        feature = self.features(states, images, self._f_encoder)
         actions = np.asarray(actions, np.float32)
         current = None
         if self.f_current == "given":
@@ -137,8 +142,8 @@ class TrainedRun:
         goals at one state fits it once."""
         images = np.asarray(images, np.uint8)
         if feature is None:
-            feature = self.features(np.zeros((len(images), self.info.state_dim), np.float32), images, "f_enc"
-                                    if "f_enc" in self.nets else "ae")
+            feature = self.features(np.zeros((len(images), self.info.state_dim), np.float32), images,
+                                    self._f_encoder)
         read = self.nets["dyn"].read_state(feature).cpu().numpy()
         a, b = self.nets["dyn"].geometry.chain
         keys = [hashlib.sha1(img.tobytes()).hexdigest() for img in images]
