@@ -7,7 +7,8 @@ and when it is given the state (TrainedRun.f_current), for one run's samples re-
 G of --samples draws --n actions at each test state (seed: the state's index); the task's simulator
 gives their true next states; each run of --f-runs predicts them through its F, reading the image and
 given the state (a run whose F maps the feature straight to the next state: reading only), and for a
-chain (rope) reading the image with its read-out fitted to it (f_current = fitted). Errors are
+chain (rope) reading the image with its read-out fitted to it and refined on the task's drawing
+(f_current = fitted). Errors are
 evaluation/forward_error.py's, the code of Table 1's forward-model columns (mean particle or centre
 distance, cm; heading, degrees), beside `no-move` (the next state is the current one). The last line
 is one JSON object.
@@ -25,22 +26,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ndiv_train.evaluation.forward_error import physical_error  # noqa: E402
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
-from ndiv_train.sample import load_run  # noqa: E402
+from ndiv_data import outcomes  # noqa: E402
+from ndiv_train.sample import chain_refine, load_run  # noqa: E402
 from scripts.evaluate_planning import simulators  # noqa: E402
 
 
 def slide(state: np.ndarray, chain: tuple[int, int], arc: float) -> np.ndarray:
-    """The state with its chain slid `arc` m along itself (towards its last point): each point moved to
-    the chain's point `arc` further on, the last segment extended past the end."""
+    """The state with its chain slid `arc` m along itself (sample/chain_refine.py's slide)."""
     a, b = chain
-    points = state[a:b].reshape(-1, 2).astype(np.float64)
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    start = np.concatenate([[0.0], np.cumsum(seg)])  # each point's arc length
-    at = start + arc
-    i = np.clip(np.searchsorted(start[1:], at, side="right"), 0, len(seg) - 1)
-    t = (at - start[i]) / seg[i]
     out = state.copy()
-    out[a:b] = (points[i] + t[:, None] * (points[i + 1] - points[i])).ravel()
+    out[a:b] = chain_refine.slide(state[a:b].reshape(-1, 2), arc).ravel()
     return out
 
 
@@ -66,6 +61,7 @@ def main() -> None:
         if run.config.dynamics != "direct":
             predictors[f"{path} given"] = (run, "given", 0.0)
             if run.nets["dyn"].geometry.chain is not None:
+                run.drawing = outcomes.drawing(run.data_path)  # "fitted": refined on the task's drawing
                 predictors[f"{path} fitted"] = (run, "fitted", 0.0)
                 predictors |= {f"{path} given, slid {cm:g} cm": (run, "given", cm) for cm in args.slide}
     for run, current, _ in predictors.values():  # every test state fitted at once (the run keeps the fits)

@@ -22,13 +22,15 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from ndiv_data import outcomes  # noqa: E402
 from ndiv_train.evaluation.forward_error import physical_error  # noqa: E402
 from ndiv_train.sample.trained_run import TrainedRun, load_run  # noqa: E402
 
 
-def readout_error(run: TrainedRun, path, rows=None, fitted: bool = False) -> dict:
+def readout_error(run: TrainedRun, path, rows=None, fitted: bool = False, drawing=None) -> dict:
     states, images, _ = TrainedRun.load_states(path, rows)
     feature = run.features(states, images, "f_enc" if "f_enc" in run.nets else "ae")
+    run.drawing = drawing
     with torch.no_grad():
         estimate = run.fitted_states(images, feature) if fitted else run.nets["dyn"].read_state(feature).cpu().numpy()
     return physical_error(run.info.state_layout, estimate, states) | {"states": len(states)}
@@ -40,7 +42,8 @@ def main(argv=None) -> int:
     parser.add_argument("dense", type=Path)
     parser.add_argument("--train-states", type=int, default=500)
     parser.add_argument("--fitted", action="store_true",
-                        help="also the held-out read-out fitted to the image (a chain: f_current = fitted)")
+                        help="also the held-out read-out fitted to the image (a chain: f_current = fitted), "
+                             "with the soft drawing alone and refined on the task's own drawing")
     args = parser.parse_args(argv)
     run = load_run(args.run)
     if run.config.dynamics == "direct":
@@ -50,13 +53,14 @@ def main(argv=None) -> int:
            "held_out": readout_error(run, args.dense),
            "train": readout_error(run, run.data_path, np.arange(min(args.train_states, run.info.acting_states)))}
     if args.fitted:
-        out["held_out_fitted"] = readout_error(run, args.dense, fitted=True)
+        out["held_out_fitted_soft"] = readout_error(run, args.dense, fitted=True)
+        out["held_out_fitted"] = readout_error(run, args.dense, fitted=True, drawing=outcomes.drawing(run.data_path))
     evaluation = args.run / "eval.json"
     if evaluation.exists():
         rows = json.loads(evaluation.read_text())["rows"]
         out["eval"] = {name: {k: v for k, v in row.items() if k.startswith(("fwd_", "nomove_"))}
                        for name, row in rows.items() if "fwd_pos_cm" in row}
-    for part in ("held_out", "train", "held_out_fitted")[:3 if args.fitted else 2]:
+    for part in ("held_out", "train", "held_out_fitted_soft", "held_out_fitted")[:4 if args.fitted else 2]:
         print(part, ", ".join(f"{k} {v:.2f}" for k, v in out[part].items() if isinstance(v, float)))
     print(json.dumps(out))
     return 0

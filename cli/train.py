@@ -124,12 +124,15 @@ def report_command(
 def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row, goal_field, goal_point,
                tol_cm, tol_deg, m, k, seed, separation, floor, search, f_current, f_run, device):
     from ndiv_cli import plan
+    from ndiv_data import outcomes
     from ndiv_train.plan import propose
     from ndiv_train.sample import load_run
 
     run = load_run(run_dir, device=device)
     forward = run if f_run is None else load_run(f_run, device=device)
     forward.f_current = f_current
+    if f_current == "fitted":
+        forward.drawing = outcomes.drawing(forward.data_path)  # the fit refined on the task's own drawing
     run.forward_from(None if f_run is None else forward)
     inp = plan.state_input(run, data, state, state_vector, image)
     if f_current == "given" and inp.state is None:

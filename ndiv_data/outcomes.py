@@ -39,6 +39,19 @@ def _info(path):
         return ds.info
 
 
+def drawing(path):
+    """The task's drawing of the file's states alone: states (N, S) and a size -> (N, size, size, 3) uint8,
+    as the file's images draw them less the keep-out disc. `TrainedRun.drawing`: the drawing that
+    f_current = "fitted" refines its fit on."""
+    from ndiv_data.tasks import get_task
+
+    info = _info(path)
+    params = dict(info.sim_params)
+    if "show_keepout" in params:
+        params["show_keepout"] = False
+    return get_task(info.task, **params).render
+
+
 def state_from_file(path, row: int) -> StateInput:
     """Row `row` of the states table of any ndiv file."""
     with NdivDataset(path) as ds:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ndiv_data import outcomes
 from ndiv_data.errors import NdivError
 from ndiv_data.io.atomic import write_text_atomic
 
@@ -54,6 +55,13 @@ def simulators(truth, device: str = "cpu"):
     return simulate, outcome_valid
 
 
+def set_current(run, current: str) -> None:
+    """F's current state from `current`; "fitted" refines its fit on the task's own drawing."""
+    run.f_current = current
+    if current == "fitted":
+        run.drawing = outcomes.drawing(run.data_path)
+
+
 def forward_runs(paths, current: str, device: str = "cpu") -> dict:
     """{seed: run} of the runs whose F is to predict for the runs of their seed, F's current state set."""
     from ndiv_train.sample import load_run
@@ -61,7 +69,7 @@ def forward_runs(paths, current: str, device: str = "cpu") -> dict:
     out = {}
     for path in paths or []:
         run = load_run(path, device=device)
-        run.f_current = current
+        set_current(run, current)
         out[run.config.seed] = run
     return out
 
@@ -69,7 +77,7 @@ def forward_runs(paths, current: str, device: str = "cpu") -> dict:
 def rank_with(run, f_runs: dict, current: str) -> None:
     """Have `run` predict with the F of its seed's run in f_runs, or (none given) its own F from `current`."""
     if not f_runs:
-        run.f_current = current
+        set_current(run, current)
         return
     if run.config.seed not in f_runs:
         raise NdivError(f"no run of seed {run.config.seed} among the F runs to predict for {run.run_dir}")

@@ -1,4 +1,4 @@
-"""Render and compare (ndiv_train/sample/chain_fit.py): a rope read off the task's own images."""
+"""Render and compare (ndiv_train/sample/chain_fit.py, chain_refine.py): a rope read off the task's own images."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +9,7 @@ from ndiv_data import render
 from ndiv_data.tasks import get_task
 from ndiv_data.tasks.base import KEEPOUT_RGB
 from ndiv_data.tasks.rope import END_RGB, ROPE_RGB
-from ndiv_train.sample import chain_fit
+from ndiv_train.sample import chain_fit, chain_refine
 
 TASK = get_task("rope")
 P = TASK.params
@@ -64,3 +64,29 @@ def test_a_rope_is_read_off_its_image_to_a_fraction_of_a_pixel(ropes, look):
     before = np.linalg.norm(init - chains, axis=-1).mean()
     after = np.linalg.norm(fitted - chains, axis=-1).mean()
     assert before > 0.015 and after < 0.006, (before, after)
+
+
+def test_slide_moves_a_straight_chain_along_itself():
+    chain = np.stack([np.linspace(0, 0.39, 40), np.full(40, 0.1)], axis=1)
+    np.testing.assert_allclose(chain_refine.slide(chain, 0.0), chain, atol=1e-12)
+    np.testing.assert_allclose(chain_refine.slide(chain, 0.004), chain + [0.004, 0.0], atol=1e-12)
+    np.testing.assert_allclose(chain_refine.slide(chain, -0.025), chain - [0.025, 0.0], atol=1e-12)
+
+
+def test_the_tasks_drawing_pins_a_rope_to_a_tenth_of_a_pixel(ropes):
+    """Ropes (drawn with their keep-out disc) from an init slid 1 cm along itself and shifted 0.5 cm (what
+    the soft fit leaves, at its worst): refined on the task's drawing of the rope alone, they come back to
+    within 0.15 cm per particle on the mean, none more than 0.25 cm (a pixel is 1.7 cm), every segment at
+    its rest length."""
+    images, chains = ropes[0][8:], ropes[1][8:]
+    draw_task = get_task("rope", show_keepout=False)
+    pixel = 2 * draw_task.view_half() / images.shape[1]
+    errors = []
+    for image, chain in zip(images, chains):
+        init = chain_refine.slide(chain, 0.01) + np.array([0.004, -0.003])
+        refined = chain_refine.refine_chain(image, init, lambda c: draw_task.render(c.reshape(len(c), -1), 64),
+                                            P.rest_length, pixel)
+        errors.append([np.linalg.norm(x - chain, axis=-1).mean() for x in (init, refined)])
+        np.testing.assert_allclose(np.linalg.norm(np.diff(refined, axis=0), axis=1), P.rest_length, rtol=1e-3)
+    before, after = np.array(errors).T
+    assert before.mean() > 0.01 and after.mean() < 0.0015 and after.max() < 0.0025, errors

@@ -29,7 +29,7 @@ from ndiv_train.train.config import config_from_dict
 from ndiv_train.train.data import Standardizer
 from ndiv_train.models import Sizes, ae_input, build_models, condition_on, draw_latents_numpy, latent_prior
 from ndiv_train.models.autoencoder import tensor_to_images
-from ndiv_train.sample import chain_fit
+from ndiv_train.sample import chain_fit, chain_refine
 from ndiv_train.train.runs import read_run_json
 
 CHUNK = 65536  # rows per forward pass when sampling
@@ -54,7 +54,11 @@ class TrainedRun:
         restore(saved, self.nets)
         self.state_norm = Standardizer(saved["state_mean"].to(device), saved["state_std"].to(device))
         self._f_current, self._f_run = "read", None
-        self._look, self._fitted = None, {}  # chain_fit's appearance of the training file; fits by image
+        self._look, self._fitted = None, {}  # chain_fit's appearance of the training file; fits by (image, kind)
+        # The task's own drawing, states (N, S) and a size -> (N, size, size, 3) uint8, of the state alone
+        # (ndiv_data.outcomes.drawing(run.data_path), set by code that imports both packages): with it,
+        # f_current = "fitted" refines its fit on that drawing (sample/chain_refine.py).
+        self.drawing = None
 
     # --- state features -----------------------------------------------------------------------
     @torch.no_grad()
@@ -138,8 +142,9 @@ class TrainedRun:
     @torch.no_grad()
     def fitted_states(self, images, feature=None) -> np.ndarray:
         """(M, S) physical units: F's read-out of each image, its chain then fitted to the image by render
-        and compare (sample/chain_fit.py; f_current = "fitted"). Fits are kept by image, so planning many
-        goals at one state fits it once."""
+        and compare (sample/chain_fit.py; f_current = "fitted") and, with `self.drawing`, refined on the
+        task's own drawing (sample/chain_refine.py). Fits are kept by image, so planning many goals at one
+        state fits it once."""
         images = np.asarray(images, np.uint8)
         if feature is None:
             feature = self.features(np.zeros((len(images), self.info.state_dim), np.float32), images,
@@ -147,13 +152,29 @@ class TrainedRun:
         read = self.nets["dyn"].read_state(feature).cpu().numpy()
         a, b = self.nets["dyn"].geometry.chain
         keys = [hashlib.sha1(img.tobytes()).hexdigest() for img in images]
-        todo = [i for i, k in enumerate(keys) if k not in self._fitted]
+        todo = [i for i, k in enumerate(keys) if (k, "soft") not in self._fitted]
         if todo:
             look, rest = self._appearance()
             chains = chain_fit.fit_chain(images[todo], read[todo, a:b].reshape(len(todo), -1, 2), look, rest)
-            self._fitted |= {keys[i]: c.ravel() for i, c in zip(todo, chains)}
-        read[:, a:b] = np.stack([self._fitted[k] for k in keys])
+            self._fitted |= {(keys[i], "soft"): c for i, c in zip(todo, chains)}
+        kind = "soft" if self.drawing is None else "drawn"
+        for i in [i for i, k in enumerate(keys) if (k, kind) not in self._fitted]:
+            look, rest = self._appearance()
+            draw = self._chain_drawing(read[i], len(images[i]))
+            self._fitted[keys[i], kind] = chain_refine.refine_chain(images[i], self._fitted[keys[i], "soft"], draw,
+                                                                    rest, look.pixel)
+        read[:, a:b] = np.stack([self._fitted[k, kind].ravel() for k in keys])
         return read
+
+    def _chain_drawing(self, state: np.ndarray, size: int):
+        """chain_refine's drawing: chains (n, P, 2) -> (n, size, size, 3) uint8, the rest of the state `state`'s."""
+        a, b = self.nets["dyn"].geometry.chain
+
+        def draw(chains):
+            states = np.repeat(np.asarray(state, np.float64)[None], len(chains), axis=0)
+            states[:, a:b] = chains.reshape(len(chains), -1)
+            return self.drawing(states, size)
+        return draw
 
     def _appearance(self):
         """chain_fit's appearance, calibrated on the training file's last states (its image-only states
