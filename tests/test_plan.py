@@ -333,7 +333,7 @@ def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path)
     assert "; F given the test state (not reading the image); every row ranked by the F of `runs/f-s0`;" in text
     path.write_text(json.dumps(data | {"f_current": "fitted"}))
     text = "\n".join(planning_markdown([read_planning(path)]))
-    assert "; F's read-out of the rope fitted to the image (the image alone);" in text
+    assert "; F's read-out of the rope fitted to the image, on the task's drawing (the image alone);" in text
 
 
 def test_a_goal_may_give_only_the_part_that_counts():

@@ -22,7 +22,7 @@ def _forward_note(data: dict) -> str:
     if current == "given":
         notes.append("F given the test state (not reading the image)")
     elif current == "fitted":
-        notes.append("F's read-out of the rope fitted to the image (the image alone)")
+        notes.append("F's read-out of the rope fitted to the image, on the task's drawing (the image alone)")
     if data.get("f_runs"):
         notes.append("every row ranked by the F of " + ", ".join(f"`{p}`" for p in data["f_runs"]))
     return "".join(f"; {n}" for n in notes)
