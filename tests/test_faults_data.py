@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 
 import h5py
 import numpy as np
@@ -243,7 +244,9 @@ def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp
         pass
 
     def cleanup(_):
-        os.kill(os.getpid(), signal.SIGINT)
+        # To this thread: the process-wide os.kill may be taken by another thread (the test session has a
+        # few), whose C handler can then run after the write, not inside the callback this test is about.
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
         sum(range(1000))  # the handler runs inside the callback, where Python would swallow its exception
 
     def fill(f):
