@@ -163,7 +163,7 @@ SEED_OPT = typer.Option(0, help="Seed of the latents.")
 SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for the M candidates; sample: draw them.")
 OUT_OPT = typer.Option(None, help="JSON file to write (default: standard output).")
 F_CURRENT_OPT = typer.Option("read", help="F's current state: read (from the image), given (the state vector) "
-                              "or fitted (a rope's read-out fitted to its image).")
+                              "or fitted (a rope fitted to its image, on the task's own drawing).")
 F_RUN_OPT = typer.Option(None, "--f-run", help="A run of the same file whose F predicts (default: --run's own).")
 DEVICE_OPT = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify).")
 

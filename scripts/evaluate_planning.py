@@ -101,7 +101,8 @@ def main(argv=None) -> int:
     parser.add_argument("--floor", type=float, default=FLOOR,
                         help="plausibility quantile below which candidates are not picked")
     parser.add_argument("--f-current", choices=F_CURRENT, default="read",
-                        help="F's current state: read from the image, or the test state's own (given)")
+                        help="F's current state: read from the image, the test state's own (given), or a rope "
+                             "fitted to its image on the task's own drawing (fitted)")
     parser.add_argument("--f-runs", type=Path, nargs="+",
                         help="runs whose F predicts for every row of their seed (default: each run's own F)")
     parser.add_argument("--seed", type=int, default=0)
