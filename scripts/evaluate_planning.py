@@ -105,6 +105,8 @@ def main(argv=None) -> int:
                              "fitted to its image on the task's own drawing (fitted)")
     parser.add_argument("--f-runs", type=Path, nargs="+",
                         help="runs whose F predicts for every row of their seed (default: each run's own F)")
+    parser.add_argument("--f-mean", action="store_true",
+                        help="every row ranked by the mean of all the --f-runs' predictions (an ensemble)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch and Warp device")
     args = parser.parse_args(argv)
@@ -113,13 +115,21 @@ def main(argv=None) -> int:
         from ndiv_train.evaluation.references import load_train
         from ndiv_train.evaluation.truth import load_truth
         from ndiv_train.sample import load_run
+        from ndiv_train.sample.forward_mean import MeanForward
 
         truth = load_truth(args.dense, max_states=args.states)
         runs: dict = {}
         f_runs = forward_runs(args.f_runs, args.f_current, args.device)
+        if args.f_mean:
+            if not f_runs:
+                raise NdivError("--f-mean averages the F of --f-runs: give them")
+            f_runs = {None: MeanForward(f_runs.values())}
         for path in sorted(args.runs):
             run = load_run(path, device=args.device)
-            rank_with(run, f_runs, args.f_current)
+            if args.f_mean:
+                run.forward_from(f_runs[None])
+            else:
+                rank_with(run, f_runs, args.f_current)
             runs.setdefault(row_name(run), []).append(run)
         if args.reference not in runs:
             raise NdivError(f"no {args.reference} run among --runs: random and replay are ranked by its F")
@@ -134,7 +144,7 @@ def main(argv=None) -> int:
                                    search_budgets=tuple(int(b) for b in args.search_budgets.split(",") if b),
                                    weight=args.weight, floor=args.floor)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
-                   "f_current": args.f_current, "f_runs": [str(p) for p in args.f_runs or []],
+                   "f_current": args.f_current, "f_runs": [str(p) for p in args.f_runs or []], "f_mean": args.f_mean,
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}
         write_text_atomic(args.out, json.dumps(result, indent=1, sort_keys=True))
         for name, seeds in result["rows"].items():

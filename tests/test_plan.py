@@ -178,19 +178,27 @@ def test_propose_refuses_bad_input_in_one_line(ball_run, ball_dir, capsys, extra
     assert len(err) == 1 and err[0].startswith("ndiv-train: error:") and message in err[0]
 
 
+def _moved_f(ball_run):
+    """The run again, its F's weights moved by 0.05: another forward model of the same file."""
+    import torch
+
+    from ndiv_train.sample import load_run
+
+    moved = load_run(ball_run.run_dir)
+    with torch.no_grad():
+        for weight in moved.nets["dyn"].parameters():
+            weight.add_(0.05)
+    return moved
+
+
 def test_another_runs_forward_model_predicts_and_is_named(ball_run, ball_dir, tmp_path, capsys):
     """forward_from: a run's predictions become another run's F's (here the same run with F's weights
     moved), and the answer names that F; a run of another file is refused."""
     from types import SimpleNamespace
 
-    import torch
-
     from ndiv_train.sample import load_run
 
-    early = load_run(ball_run.run_dir)
-    with torch.no_grad():
-        for weight in early.nets["dyn"].parameters():
-            weight.add_(0.05)
+    early = _moved_f(ball_run)
     states, images, _ = ball_run.load_states(ball_dir / "dense.h5", [0])
     actions = ball_run.sample_actions(states, images, 20, rng=0)
     own = ball_run.predict_next_state(states, images, actions)
@@ -211,6 +219,29 @@ def test_another_runs_forward_model_predicts_and_is_named(ball_run, ball_dir, tm
     assert json.loads(out.read_text())["forward_model"] == {"run": str(ball_run.run_dir), "current": "read"}
 
 
+def test_a_mean_of_forward_models_predicts_their_mean(ball_run, ball_dir, tmp_path):
+    """MeanForward: a run ranked by two F predicts the mean of their predictions; runs of another file,
+    or reading the state otherwise, are refused."""
+    from types import SimpleNamespace
+
+    from ndiv_train.sample import load_run
+    from ndiv_train.sample.forward_mean import MeanForward
+
+    moved = _moved_f(ball_run)
+    states, images, _ = ball_run.load_states(ball_dir / "dense.h5", [0])
+    actions = ball_run.sample_actions(states, images, 20, rng=0)
+    own, other = (r.predict_next_state(states, images, actions) for r in (ball_run, moved))
+    ranked = load_run(ball_run.run_dir)
+    ranked.forward_from(MeanForward([ball_run, moved]))
+    np.testing.assert_allclose(ranked.predict_next_state(states, images, actions), 0.5 * (own + other), rtol=1e-6)
+    assert not np.allclose(own, other)
+    assert ranked.forward_model["run"] == f"mean of {ball_run.run_dir}, {moved.run_dir}"
+    with pytest.raises(NdivError, match="trained on one file"):
+        MeanForward([ball_run, SimpleNamespace(data_path=tmp_path / "other.h5", f_current="read")])
+    with pytest.raises(NdivError, match="read the current state alike"):
+        MeanForward([ball_run, SimpleNamespace(data_path=ball_run.data_path, f_current="given")])
+
+
 def test_the_planning_script_ranks_with_the_f_runs_of_each_seed(ball_run, ball_dir, tmp_path, capsys):
     from scripts.evaluate_planning import main
 
@@ -219,7 +250,10 @@ def test_the_planning_script_ranks_with_the_f_runs_of_each_seed(ball_run, ball_d
             "--budgets", "10", "--search-budgets", "", "--goals", "2", "--out", str(out)]
     assert main(base + ["--f-runs", str(ball_run.run_dir)]) == 0, capsys.readouterr().err
     data = json.loads(out.read_text())
-    assert data["f_runs"] == [str(ball_run.run_dir)] and data["f_current"] == "read"
+    assert data["f_runs"] == [str(ball_run.run_dir)] and data["f_current"] == "read" and not data["f_mean"]
+    assert main(base + ["--f-runs", str(ball_run.run_dir), str(ball_run.run_dir), "--f-mean"]) == 0
+    assert json.loads(out.read_text())["f_mean"] is True
+    assert main(base + ["--f-mean"]) == 1 and "--f-mean averages the F of --f-runs" in capsys.readouterr().err
     assert main(base + ["--f-current", "given"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot be given the current state" in err[0]
@@ -334,6 +368,9 @@ def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path)
     path.write_text(json.dumps(data | {"f_current": "fitted"}))
     text = "\n".join(planning_markdown([read_planning(path)]))
     assert "; F's read-out of the rope fitted to the image, on the task's drawing (the image alone);" in text
+    path.write_text(json.dumps(data | {"f_runs": ["runs/f-s0", "runs/f-s1"], "f_mean": True}))
+    text = "\n".join(planning_markdown([read_planning(path)]))
+    assert "; every row ranked by the mean of the F of `runs/f-s0`, `runs/f-s1`;" in text
 
 
 def test_a_goal_may_give_only_the_part_that_counts():

@@ -24,7 +24,8 @@ def _forward_note(data: dict) -> str:
     elif current == "fitted":
         notes.append("F's read-out of the rope fitted to the image, on the task's drawing (the image alone)")
     if data.get("f_runs"):
-        notes.append("every row ranked by the F of " + ", ".join(f"`{p}`" for p in data["f_runs"]))
+        whose = "the mean of the F of " if data.get("f_mean") else "the F of "
+        notes.append("every row ranked by " + whose + ", ".join(f"`{p}`" for p in data["f_runs"]))
     return "".join(f"; {n}" for n in notes)
 
 

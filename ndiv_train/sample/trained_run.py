@@ -214,7 +214,8 @@ class TrainedRun:
 
     def forward_from(self, other: "TrainedRun | None") -> None:
         """Predict next states with another run's F (and its f_current), trained on the same file: every
-        row of a comparison ranked by one forward model. None: this run's own F again."""
+        row of a comparison ranked by one forward model (or several: sample/forward_mean.py's MeanForward).
+        None: this run's own F again."""
         if other is not None and other.data_path.resolve() != self.data_path.resolve():
             raise NdivError(f"{other.run_dir} was trained on {other.data_path}, {self.run_dir} on {self.data_path}: "
                             "a run's forward model predicts for runs of its own training file only")
