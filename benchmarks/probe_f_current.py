@@ -10,8 +10,9 @@ given the state (a run whose F maps the feature straight to the next state: read
 chain (rope) reading the image with its read-out fitted to it and refined on the task's drawing
 (f_current = fitted). Errors are
 evaluation/forward_error.py's, the code of Table 1's forward-model columns (mean particle or centre
-distance, cm; heading, degrees), beside `no-move` (the next state is the current one). The last line
-is one JSON object.
+distance, cm; heading, degrees), beside `no-move` (the next state is the current one). `--mean` adds
+the mean of the --f-runs' predictions (an ensemble, sample/forward_mean.py). The last line is one
+JSON object.
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ from ndiv_train.evaluation.forward_error import physical_error  # noqa: E402
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 from ndiv_data import outcomes  # noqa: E402
 from ndiv_train.sample import chain_refine, load_run  # noqa: E402
+from ndiv_train.sample.forward_mean import MeanForward  # noqa: E402
 from scripts.evaluate_planning import simulators  # noqa: E402
 
 
@@ -49,14 +51,16 @@ def main() -> None:
     parser.add_argument("--slide", type=float, nargs="*", default=[],
                         help="cm: also F given the chain slid this far along itself (how F's error grows "
                              "with a read-out's error along the rope, the fit's largest part)")
+    parser.add_argument("--mean", action="store_true",
+                        help="also the mean of the --f-runs' predictions (sample/forward_mean.py), given and fitted")
     args = parser.parse_args()
     truth = load_truth(args.dense, max_states=args.states)
     layout = truth.info.state_layout
     simulate, _ = simulators(truth)
     sampler = load_run(args.samples)
     predictors = {}  # name: (run, its f_current, how far the given chain is slid, cm)
-    for path in args.f_runs:
-        run = load_run(path)
+    loaded = [load_run(path) for path in args.f_runs]
+    for path, run in zip(args.f_runs, loaded):
         predictors[f"{path} read"] = (run, "read", 0.0)
         if run.config.dynamics != "direct":
             predictors[f"{path} given"] = (run, "given", 0.0)
@@ -64,8 +68,12 @@ def main() -> None:
                 run.drawing = outcomes.drawing(run.data_path)  # "fitted": refined on the task's drawing
                 predictors[f"{path} fitted"] = (run, "fitted", 0.0)
                 predictors |= {f"{path} given, slid {cm:g} cm": (run, "given", cm) for cm in args.slide}
+    if args.mean:
+        mean = MeanForward(loaded)  # the same runs: their fits are shared
+        currents = ("given", "fitted") if mean.runs[0].nets["dyn"].geometry.chain is not None else ("given",)
+        predictors |= {f"mean of the F runs, {current}": (mean, current, 0.0) for current in currents}
     for run, current, _ in predictors.values():  # every test state fitted at once (the run keeps the fits)
-        if current == "fitted":
+        if current == "fitted" and not isinstance(run, MeanForward):  # the mean's runs are among them
             run.fitted_states(np.stack([state.image for state in truth.states]))
     errors: dict = {name: [] for name in [*predictors, "no-move"]}
     for s, state in enumerate(truth.states):

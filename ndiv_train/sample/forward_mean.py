@@ -8,7 +8,7 @@
 An ensemble of forward models trained on one file with different seeds: their errors are partly
 independent, so the mean is nearer the truth than any one of them (rope, the three F-only runs given
 the state, ndiv seed 0's samples: 1.02 cm against 1.13-1.14 cm alone; docs/results.md). Each run keeps
-its own f_current (set them alike).
+its own f_current; setting the mean's sets them all.
 """
 from __future__ import annotations
 
@@ -37,6 +37,12 @@ class MeanForward:
     @property
     def f_current(self) -> str:
         return self.runs[0].f_current
+
+    @f_current.setter
+    def f_current(self, value: str) -> None:
+        """Every run's F reads its current state from `value` (TrainedRun.f_current)."""
+        for run in self.runs:
+            run.f_current = value
 
     def predict_next_state(self, states, images, actions) -> np.ndarray:
         """(M, n, S): the mean of the runs' predictions (TrainedRun.predict_next_state)."""
