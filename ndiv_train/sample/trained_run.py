@@ -196,8 +196,9 @@ class TrainedRun:
     def f_current(self) -> str:
         """Where F's current state comes from: "read" (its readout of the image, as in training), "given"
         (the low-dimensional state passed in: what F's motion model gives when the state is known) or
-        "fitted" (a chain's readout fitted to the image by render and compare: the image alone, read to a
-        fraction of a pixel; sample/chain_fit.py)."""
+        "fitted" (a chain's readout fitted to the image by render and compare, the image alone: 0.45 cm off
+        on rope with the soft drawing of sample/chain_fit.py, 0.09 cm refined on the task's own drawing
+        when `drawing` is set, sample/chain_refine.py)."""
         return self._f_current
 
     @f_current.setter
