@@ -127,13 +127,15 @@ def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_
     from ndiv_data import outcomes
     from ndiv_train.plan import propose
     from ndiv_train.sample import load_run
+    from ndiv_train.sample.forward_mean import MeanForward
 
     run = load_run(run_dir, device=device)
-    forward = run if f_run is None else load_run(f_run, device=device)
-    forward.f_current = f_current
-    if f_current == "fitted":
-        forward.drawing = outcomes.drawing(forward.data_path)  # the fit refined on the task's own drawing
-    run.forward_from(None if f_run is None else forward)
+    forwards = [load_run(path, device=device) for path in f_run or []]
+    for forward in forwards or [run]:
+        forward.f_current = f_current
+        if f_current == "fitted":
+            forward.drawing = outcomes.drawing(forward.data_path)  # the fit refined on the task's own drawing
+    run.forward_from(MeanForward(forwards) if len(forwards) > 1 else (forwards[0] if forwards else None))
     inp = plan.state_input(run, data, state, state_vector, image)
     if f_current == "given" and inp.state is None:
         raise NdivError("--f-current given adds F's motion to the state: give --state or --state-vector, "
@@ -164,7 +166,8 @@ SEARCH_OPT = typer.Option("latent", help="latent: search G's latent space for th
 OUT_OPT = typer.Option(None, help="JSON file to write (default: standard output).")
 F_CURRENT_OPT = typer.Option("read", help="F's current state: read (from the image), given (the state vector) "
                               "or fitted (a rope fitted to its image, on the task's own drawing).")
-F_RUN_OPT = typer.Option(None, "--f-run", help="A run of the same file whose F predicts (default: --run's own).")
+F_RUN_OPT = typer.Option(None, "--f-run", help="A run of the same file whose F predicts (default: --run's own); "
+                         "given more than once, the mean of their F predicts (an ensemble).")
 DEVICE_OPT = typer.Option("cpu", help="cpu or cuda (torch, and Warp for --verify).")
 
 
@@ -177,7 +180,7 @@ def propose_command(
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
     m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to return."),
     separation: float = SEPARATION_OPT, floor: float = FLOOR_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
-    f_current: str = F_CURRENT_OPT, f_run: Optional[Path] = F_RUN_OPT,
+    f_current: str = F_CURRENT_OPT, f_run: Optional[List[Path]] = F_RUN_OPT,
     verify: bool = typer.Option(False, "--verify", help="Run the proposals through the task's simulator."),
     out: Optional[Path] = OUT_OPT,
     png: Optional[Path] = typer.Option(None, help="PNG of the state with the proposals and their outcomes."),
@@ -212,7 +215,7 @@ def interpolate_command(
     tol_cm: Optional[float] = TOL_CM_OPT, tol_deg: Optional[float] = TOL_DEG_OPT,
     m: int = M_OPT, k: int = typer.Option(5, "-k", "--top", help="Proposals to draw the two ends from."),
     separation: float = SEPARATION_OPT, floor: float = FLOOR_OPT, seed: int = SEED_OPT, search: str = SEARCH_OPT,
-    f_current: str = F_CURRENT_OPT, f_run: Optional[Path] = F_RUN_OPT,
+    f_current: str = F_CURRENT_OPT, f_run: Optional[List[Path]] = F_RUN_OPT,
     from_: int = typer.Option(1, "--from", help="The path's start: proposal rank (1 = best)."),
     to: int = typer.Option(2, "--to", help="The path's end: proposal rank."),
     steps: int = typer.Option(9, help="Points on the path, both ends included."),

@@ -217,6 +217,8 @@ def test_another_runs_forward_model_predicts_and_is_named(ball_run, ball_dir, tm
             "--goal", "0.1,0.1", "-m", "50", "--f-run", str(ball_run.run_dir), "--out", str(out)]
     assert run_cli(app, "ndiv-train", argv) == 0, capsys.readouterr().err
     assert json.loads(out.read_text())["forward_model"] == {"run": str(ball_run.run_dir), "current": "read"}
+    assert run_cli(app, "ndiv-train", argv + ["--f-run", str(ball_run.run_dir)]) == 0, capsys.readouterr().err
+    assert json.loads(out.read_text())["forward_model"]["run"] == f"mean of {ball_run.run_dir}, {ball_run.run_dir}"
 
 
 def test_a_mean_of_forward_models_predicts_their_mean(ball_run, ball_dir, tmp_path):
