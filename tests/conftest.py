@@ -1,4 +1,5 @@
-"""Shared fixtures: a small ball and a small roller dataset per test session (generated once, a few seconds)."""
+"""Shared fixtures: a small ball and a small roller dataset per test session (generated once, a few seconds), the
+tiny trainer files, and a tiny ball run fitted on the ball data."""
 from __future__ import annotations
 
 import pytest
@@ -31,6 +32,22 @@ def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("tiny")
     write_tiny(folder / "dense.h5", kind="dense")
     return write_tiny(folder / "sparse.h5")
+
+
+PLAN_FIT = {"hidden": 32, "feature_dim": 8, "latent_dim": 3, "ae_batch": 8, "samples_per_state": 16,
+            "ae_steps": 5, "steps": 20}
+
+
+@pytest.fixture(scope="session")
+def ball_run(ball_dir, tmp_path_factory):
+    """A tiny ball run (direct F) on the session's ball data: proposals, planning and forward models."""
+    from ndiv_train.sample import load_run
+    from ndiv_train.train.fit import fit
+    from ndiv_train.train.runs import plan_run
+
+    out = tmp_path_factory.mktemp("plan") / "run"
+    fit(plan_run(ball_dir / "sparse.h5", out, False, PLAN_FIT, preset="none"), progress=False)
+    return load_run(out)
 
 
 # DataLoader workers fork. JAX and TensorFlow start threads when first imported, and a fork after
