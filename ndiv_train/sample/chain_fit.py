@@ -6,7 +6,9 @@ until a soft rendering of them matches the image: the rope a stroke with flat en
 (the marked end) a dot drawn over it (specs/tasks.md, "Images"). It compares the two blurred, coarse to
 fine, with Adam, and after every step projects each segment back to its rest length, since the rope
 barely stretches (more than 1% is outside the outcome limits). On rope's held-out states it reads the
-rope 0.42-0.48 cm off per particle, by seed ("Rope's forward model", docs/results.md).
+rope 0.42-0.48 cm off per particle, by seed ("Rope's forward model", docs/results.md); at the truth
+this drawing's best match is itself 0.27 cm off, and chain_refine.py takes the fit on to 0.08-0.10 cm
+on the task's own drawing.
 
 What the image shows is calibrated once, from training images whose states are known (`calibrate`):
 the table's, the rope's, the end's and the keep-out disc's colours, the stroke's and the dot's widths
