@@ -120,14 +120,13 @@ def main(argv=None) -> int:
         truth = load_truth(args.dense, max_states=args.states)
         runs: dict = {}
         f_runs = forward_runs(args.f_runs, args.f_current, args.device)
-        if args.f_mean:
-            if not f_runs:
-                raise NdivError("--f-mean averages the F of --f-runs: give them")
-            f_runs = {None: MeanForward(f_runs.values())}
+        if args.f_mean and not f_runs:
+            raise NdivError("--f-mean averages the F of --f-runs: give them")
+        mean = MeanForward(f_runs.values()) if args.f_mean else None
         for path in sorted(args.runs):
             run = load_run(path, device=args.device)
-            if args.f_mean:
-                run.forward_from(f_runs[None])
+            if mean is not None:
+                run.forward_from(mean)
             else:
                 rank_with(run, f_runs, args.f_current)
             runs.setdefault(row_name(run), []).append(run)

@@ -107,6 +107,7 @@ def _levenberg_marquardt(image, points, draw, rest, pixel) -> np.ndarray:
     x = points.ravel()
     n = x.size
     bend, step = _second_difference(n // 2), DIFF_STEP * pixel
+    moves = np.eye(n) * step
     for sigma in SCHEDULE:
         target = _blurred(image[None], sigma)[0].ravel()
 
@@ -118,7 +119,6 @@ def _levenberg_marquardt(image, points, draw, rest, pixel) -> np.ndarray:
         r = residual(x)
         cost = r @ r
         for _ in range(ITERATIONS):
-            moves = np.eye(n) * step
             drawn = _blurred(draw(np.concatenate([x + moves, x - moves]).reshape(2 * n, -1, 2)), sigma)
             jac = np.concatenate([((drawn[:n] - drawn[n:]).reshape(n, -1) / (2 * step)).T,
                                   _constraints(x, rest, pixel, bend)[1]])

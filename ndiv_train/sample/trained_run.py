@@ -152,14 +152,14 @@ class TrainedRun:
         read = self.nets["dyn"].read_state(feature).cpu().numpy()
         a, b = self.nets["dyn"].geometry.chain
         keys = [hashlib.sha1(img.tobytes()).hexdigest() for img in images]
+        kind = "soft" if self.drawing is None else "drawn"
+        if any((k, kind) not in self._fitted for k in keys):
+            look, rest = self._appearance()
         todo = [i for i, k in enumerate(keys) if (k, "soft") not in self._fitted]
         if todo:
-            look, rest = self._appearance()
             chains = chain_fit.fit_chain(images[todo], read[todo, a:b].reshape(len(todo), -1, 2), look, rest)
             self._fitted |= {(keys[i], "soft"): c for i, c in zip(todo, chains)}
-        kind = "soft" if self.drawing is None else "drawn"
         for i in [i for i, k in enumerate(keys) if (k, kind) not in self._fitted]:
-            look, rest = self._appearance()
             draw = self._chain_drawing(read[i], len(images[i]))
             self._fitted[keys[i], kind] = chain_refine.refine_chain(images[i], self._fitted[keys[i], "soft"], draw,
                                                                     rest, look.pixel)
