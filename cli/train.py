@@ -87,6 +87,9 @@ def evaluate_command(
     out: Optional[Path] = typer.Option(None, help="eval.json to write (default: RUN/eval.json)."),
     n: Optional[int] = typer.Option(None, help="Samples per state (default: half the dense rows per state)."),
     sparse: Optional[Path] = typer.Option(None, help="Sparse file of the train references (default: the run's)."),
+    f_current: str = typer.Option("read", help="Where F takes the current state from: read (its read-out of the "
+                                  "image), fitted (a rope fitted to its image on the task's own drawing; the "
+                                  "reproduction's rope rows) or given (the true state vector)."),
 ) -> None:
     """Score a run and the reference rows against the dense ground truth (specs/evaluation.md)."""
     from contextlib import ExitStack
@@ -101,7 +104,8 @@ def evaluate_command(
             task = bar.add_task("evaluate", total=total)
             return lambda k: bar.advance(task, k)
 
-        result = evaluate_run(run_dir, dense, out, sparse=sparse, n=n, progress_factory=factory)
+        result = evaluate_run(run_dir, dense, out, sparse=sparse, n=n, progress_factory=factory, f_current=f_current,
+                              drawing=_drawing(run_dir, f_current))
     print("\n".join(summary_lines(result)))
     console.print(f"wrote {out} ({result['runtime_s']} s)")
 
@@ -121,10 +125,20 @@ def report_command(
         console.print(f"wrote {path}")
 
 
+def _drawing(run_dir: Path, f_current: str):
+    """The task's own drawing of the run's training file, on which a "fitted" current state is refined
+    (TrainedRun.drawing); None for the other currents."""
+    if f_current != "fitted":
+        return None
+    from ndiv_data import outcomes
+    from ndiv_train.train.runs import read_run_json
+
+    return outcomes.drawing(Path(read_run_json(run_dir)["data"]))
+
+
 def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row, goal_field, goal_point,
                tol_cm, tol_deg, m, k, seed, separation, floor, search, f_current, f_run, device):
     from ndiv_cli import plan
-    from ndiv_data import outcomes
     from ndiv_train.plan import propose
     from ndiv_train.sample import load_run
     from ndiv_train.sample.forward_mean import MeanForward
@@ -132,9 +146,7 @@ def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_
     run = load_run(run_dir, device=device)
     forwards = [load_run(path, device=device) for path in f_run or []]
     for forward in forwards or [run]:
-        forward.f_current = f_current
-        if f_current == "fitted":
-            forward.drawing = outcomes.drawing(forward.data_path)  # the fit refined on the task's own drawing
+        forward.f_current, forward.drawing = f_current, _drawing(forward.run_dir, f_current)
     run.forward_from(MeanForward(forwards) if len(forwards) > 1 else (forwards[0] if forwards else None))
     inp = plan.state_input(run, data, state, state_vector, image)
     if f_current == "given" and inp.state is None:

@@ -49,6 +49,11 @@ FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2"
 QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10_000, "n_eval": None,
          "steps": 5700, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True,
          "planning": False}  # its planning evaluation (220 s for the three ball runs) would take make demo past 6 min
+# Where F takes the current state from in the evaluations, per task (default: its read-out of the image).
+# Rope's F adds its motion to the rope fitted to the image on the task's own drawing (`--f-current fitted`):
+# 0.09 cm per particle against its encoder's 2.2, F 24.7% of no-move's error for ndiv's samples against 70%
+# reading the image (docs/results.md). The fits cost ~11 s per held-out state and run.
+F_CURRENT = {"rope": "fitted"}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 # Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at
 # 8,000 dense rows each (the same 40,000 samples per row as 4 x 10,000), and 20,000 states rendered without
@@ -142,24 +147,29 @@ def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: di
     log.run(f"fit {run.name}", argv, threads_env(threads))
 
 
-def evaluate_argv(run: Path, dense: Path, out: Path, cfg: dict) -> list[str]:
-    argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(dense), "--out", str(out)]
+def evaluate_argv(run: Path, dense: Path, out: Path, cfg: dict, task: str) -> list[str]:
+    argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(dense), "--out", str(out),
+            "--f-current", F_CURRENT.get(task, "read")]
     return argv + (["--n", str(cfg["n_eval"])] if cfg["n_eval"] else [])
 
 
-def evaluate(log: Log, data: Path, run: Path, cfg: dict, threads: int) -> None:
+def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int) -> None:
     """The held-out evaluation, re-simulated (eval.json), then the seen-states one if the data has it."""
     newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
-    fresh = lambda path: path.exists() and path.stat().st_mtime > newest  # written after the last checkpoint
+    current = F_CURRENT.get(task, "read")
+
+    def fresh(path: Path) -> bool:  # written after the last checkpoint, F predicting from `current`
+        return (path.exists() and path.stat().st_mtime > newest
+                and json.loads(path.read_text()).get("f_current", "read") == current)
     done = run / "eval.json"
     if not (fresh(done) and "resimulated" in json.loads(done.read_text())):
-        log.run(f"evaluate {run.name}", evaluate_argv(run, data / "dense.h5", done, cfg), threads_env(threads))
+        log.run(f"evaluate {run.name}", evaluate_argv(run, data / "dense.h5", done, cfg, task), threads_env(threads))
         log.run(f"resimulate {run.name}", [sys.executable, str(HERE / "resimulate.py"), str(done),
                                             "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
     seen = run / "eval_seen.json"
     if (data / "dense_seen.h5").exists() and not fresh(seen):
         log.run(f"evaluate {run.name} on seen states",
-                evaluate_argv(run, data / "dense_seen.h5", seen, cfg), threads_env(threads))
+                evaluate_argv(run, data / "dense_seen.h5", seen, cfg, task), threads_env(threads))
 
 
 def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: int) -> list[Path]:
@@ -173,6 +183,7 @@ def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: i
         path.parent.mkdir(parents=True, exist_ok=True)
         log.run(f"planning {task_runs[0][0]}", [sys.executable, str(HERE / "evaluate_planning.py"), "--dense",
                                                  str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs],
+                                                 "--f-current", F_CURRENT.get(task_runs[0][0], "read"),
                                                  "--out", str(path)], threads_env(threads))
     return [path]
 
@@ -219,7 +230,7 @@ def main(argv=None) -> int:
 
     def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
         fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)
-        evaluate(log, folders[r[0]], r[1], cfg, threads)
+        evaluate(log, folders[r[0]], r[0], r[1], cfg, threads)
         with lock:
             left[r[0]] -= 1
             last = left[r[0]] == 0

@@ -124,12 +124,14 @@ def evaluate(truth: Truth, train: TrainSamples, samplers: dict, meta: dict, seed
     return result, samples
 
 
-def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, progress_factory=None) -> dict:
-    """Evaluate a trained run (and its extra rows) against `dense`; write `out` (eval.json)."""
+def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, progress_factory=None,
+                 f_current: str = "read", drawing=None) -> dict:
+    """Evaluate a trained run (and its extra rows) against `dense`; write `out` (eval.json). F predicts the
+    next states from `f_current` (TrainedRun.f_current; "fitted" refined on `drawing`, TrainedRun.drawing)."""
     from ndiv_train.evaluation.method_rows import open_run_samplers
 
     truth = load_truth(dense, n=n, max_states=max_states)
-    method, seed, samplers, run_sparse = open_run_samplers(run_dir, truth)
+    method, seed, samplers, run_sparse = open_run_samplers(run_dir, truth, f_current=f_current, drawing=drawing)
     sparse = sparse or run_sparse
     if sparse is None:
         raise NdivError(f"{run_dir} does not say which sparse file it was trained on: pass --sparse")
@@ -140,7 +142,7 @@ def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, prog
     train = load_train(sparse, truth)
     total = len(truth.states) * (len(samplers) + len(REFERENCES))
     progress = progress_factory(total) if progress_factory else None
-    meta = {"method": method, "run": str(run_dir), "sparse": str(sparse)}
+    meta = {"method": method, "run": str(run_dir), "sparse": str(sparse), "f_current": f_current}
     result, samples = evaluate(truth, train, samplers, meta, seed, progress)
     write_eval(out, result, samples)
     return result

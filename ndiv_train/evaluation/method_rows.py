@@ -80,12 +80,14 @@ class DrsSampler(RunSampler):
         return np.concatenate(kept)[:n]
 
 
-def open_run_samplers(run_dir, truth: Truth, drs: bool = True):
+def open_run_samplers(run_dir, truth: Truth, drs: bool = True, f_current: str = "read", drawing=None):
     """(row, seed, {row: sampler}, the run's sparse file) of a run, checked against the dense file; the
-    row is the method, or the method marked with its variant (ndiv+codes), so variants never merge."""
+    row is the method, or the method marked with its variant (ndiv+codes), so variants never merge.
+    F predicts from `f_current` (TrainedRun.f_current), "fitted" refined on `drawing` (TrainedRun.drawing)."""
     from ndiv_train.sample import load_run
 
     run = load_run(run_dir)
+    run.f_current, run.drawing = f_current, drawing
     if run.info.task != truth.task:
         raise NdivError(f"{run_dir} was trained on task {run.info.task}, but the dense file is task {truth.task}")
     if not (np.allclose(run.info.action_low, truth.low) and np.allclose(run.info.action_high, truth.high)):

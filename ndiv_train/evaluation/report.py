@@ -167,14 +167,21 @@ def markdown(table: dict, evals: list[dict], seen_table: dict | None = None, see
     return "\n".join(out)
 
 
+CURRENT_NOTES = {"read": "read off the image by F", "fitted": "the chain fitted to the image on the task's drawing",
+                 "given": "the true state given (not a claim row)"}  # eval.json's f_current
+
+
 def _sections(table: dict, evals: list[dict], heading: str, train_note: str) -> list[str]:
     out = []
     for task, rows in table.items():
         ties = set(non_discriminative(rows))
         seeds = sorted({e["seed"] for e in evals if e["task"] == task})
         sizes = sorted({e["n"] for e in evals if e["task"] == task})
+        currents = sorted({e.get("f_current", "read") for e in evals if e["task"] == task})
         out += [f"## {heading.format(task=task)}", "", f"seeds: {', '.join(map(str, seeds))}; "
-                f"n = {', '.join(map(str, sizes))} samples per test state and row ({train_note})", ""]
+                f"n = {', '.join(map(str, sizes))} samples per test state and row ({train_note})"
+                + ("" if currents == ["read"] else f"; F's current state: "
+                   f"{', '.join(CURRENT_NOTES.get(c, c) for c in currents)}"), ""]
         for title, keys in GROUPS:
             cols = _columns(rows, keys)
             if not cols:

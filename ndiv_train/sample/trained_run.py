@@ -34,6 +34,11 @@ from ndiv_train.train.runs import read_run_json
 
 CHUNK = 65536  # rows per forward pass when sampling
 F_CURRENT = ("read", "given", "fitted")  # where F's current state comes from (TrainedRun.f_current)
+# Chain fits and appearances, shared by every run of a process: a fit depends on the image, the read-out
+# it starts from and the training file's appearance only, so runs whose F reads alike (one seed's ndiv and
+# cGAN on rope) fit each image once. Keys: (data file, image sha1, read-out sha1, "soft" | "drawn").
+_FITS: dict = {}
+_LOOKS: dict = {}  # (data file, chain slice) -> (chain_fit.Appearance, segment length)
 
 
 class TrainedRun:
@@ -54,7 +59,6 @@ class TrainedRun:
         restore(saved, self.nets)
         self.state_norm = Standardizer(saved["state_mean"].to(device), saved["state_std"].to(device))
         self._f_current, self._f_run = "read", None
-        self._look, self._fitted = None, {}  # chain_fit's appearance of the training file; fits by (image, kind)
         # The task's own drawing, states (N, S) and a size -> (N, size, size, 3) uint8, of the state alone
         # (ndiv_data.outcomes.drawing(run.data_path), set by code that imports both packages): with it,
         # f_current = "fitted" refines its fit on that drawing (sample/chain_refine.py).
@@ -151,19 +155,21 @@ class TrainedRun:
                                     self._f_encoder)
         read = self.nets["dyn"].read_state(feature).cpu().numpy()
         a, b = self.nets["dyn"].geometry.chain
-        keys = [hashlib.sha1(img.tobytes()).hexdigest() for img in images]
+        source = str(self.data_path.resolve())
+        keys = [(source, hashlib.sha1(img.tobytes()).hexdigest(), hashlib.sha1(r.tobytes()).hexdigest())
+                for img, r in zip(images, read)]
         kind = "soft" if self.drawing is None else "drawn"
-        if any((k, kind) not in self._fitted for k in keys):
+        if any((*k, kind) not in _FITS for k in keys):
             look, rest = self._appearance()
-        todo = [i for i, k in enumerate(keys) if (k, "soft") not in self._fitted]
+        todo = [i for i, k in enumerate(keys) if (*k, "soft") not in _FITS]
         if todo:
             chains = chain_fit.fit_chain(images[todo], read[todo, a:b].reshape(len(todo), -1, 2), look, rest)
-            self._fitted |= {(keys[i], "soft"): c for i, c in zip(todo, chains)}
-        for i in [i for i, k in enumerate(keys) if (k, kind) not in self._fitted]:
+            _FITS.update({(*keys[i], "soft"): c for i, c in zip(todo, chains)})
+        for i in [i for i, k in enumerate(keys) if (*k, kind) not in _FITS]:
             draw = self._chain_drawing(read[i], len(images[i]))
-            self._fitted[keys[i], kind] = chain_refine.refine_chain(images[i], self._fitted[keys[i], "soft"], draw,
-                                                                    rest, look.pixel)
-        read[:, a:b] = np.stack([self._fitted[k, kind].ravel() for k in keys])
+            _FITS[(*keys[i], kind)] = chain_refine.refine_chain(images[i], _FITS[(*keys[i], "soft")], draw, rest,
+                                                                look.pixel)
+        read[:, a:b] = np.stack([_FITS[(*k, kind)].ravel() for k in keys])
         return read
 
     def _chain_drawing(self, state: np.ndarray, size: int):
@@ -178,9 +184,11 @@ class TrainedRun:
 
     def _appearance(self):
         """chain_fit's appearance, calibrated on the training file's last states (its image-only states
-        when it has them), and the chain's segment length there (the median)."""
-        if self._look is None:
-            a, b = self.nets["dyn"].geometry.chain
+        when it has them), and the chain's segment length there (the median); one per file and process."""
+        a, b = self.nets["dyn"].geometry.chain
+        stat = self.data_path.stat()
+        key = (str(self.data_path.resolve()), stat.st_mtime_ns, stat.st_size, a, b)
+        if key not in _LOOKS:
             with NdivDataset(self.data_path) as ds:
                 n = len(ds.array("states/id"))
                 rows = np.arange(max(0, n - chain_fit.CALIBRATION_IMAGES), n)
@@ -188,9 +196,9 @@ class TrainedRun:
             chains = states[:, a:b].reshape(len(states), -1, 2)
             params = self.info.sim_params
             rest = float(np.median(np.linalg.norm(np.diff(chains, axis=1), axis=-1)))
-            self._look = (chain_fit.calibrate(images, chains, float(params["half_extent"]),
-                                              float(params.get("width", rest))), rest)
-        return self._look
+            _LOOKS[key] = (chain_fit.calibrate(images, chains, float(params["half_extent"]),
+                                               float(params.get("width", rest))), rest)
+        return _LOOKS[key]
 
     @property
     def f_current(self) -> str:
