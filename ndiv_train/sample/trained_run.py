@@ -36,9 +36,9 @@ CHUNK = 65536  # rows per forward pass when sampling
 F_CURRENT = ("read", "given", "fitted")  # where F's current state comes from (TrainedRun.f_current)
 # Chain fits and appearances, shared by every run of a process: a fit depends on the image, the read-out
 # it starts from and the training file's appearance only, so runs whose F reads alike (one seed's ndiv and
-# cGAN on rope) fit each image once. Keys: (data file, image sha1, read-out sha1, "soft" | "drawn").
+# cGAN on rope) fit each image once. Keys: (the file's key, image sha1, read-out sha1, "soft" | "drawn").
 _FITS: dict = {}
-_LOOKS: dict = {}  # (data file, chain slice) -> (chain_fit.Appearance, segment length)
+_LOOKS: dict = {}  # the file's key (path, mtime, size, chain slice) -> (chain_fit.Appearance, segment length)
 
 
 class TrainedRun:
@@ -147,15 +147,15 @@ class TrainedRun:
     def fitted_states(self, images, feature=None) -> np.ndarray:
         """(M, S) physical units: F's read-out of each image, its chain then fitted to the image by render
         and compare (sample/chain_fit.py; f_current = "fitted") and, with `self.drawing`, refined on the
-        task's own drawing (sample/chain_refine.py). Fits are kept by image, so planning many goals at one
-        state fits it once."""
+        task's own drawing (sample/chain_refine.py). Fits are kept by image and read-out for the process
+        (_FITS), so planning many goals at one state fits it once, and runs that read it alike share it."""
         images = np.asarray(images, np.uint8)
         if feature is None:
             feature = self.features(np.zeros((len(images), self.info.state_dim), np.float32), images,
                                     self._f_encoder)
         read = self.nets["dyn"].read_state(feature).cpu().numpy()
         a, b = self.nets["dyn"].geometry.chain
-        source = str(self.data_path.resolve())
+        source = self._file_key()
         keys = [(source, hashlib.sha1(img.tobytes()).hexdigest(), hashlib.sha1(r.tobytes()).hexdigest())
                 for img, r in zip(images, read)]
         kind = "soft" if self.drawing is None else "drawn"
@@ -182,12 +182,16 @@ class TrainedRun:
             return self.drawing(states, size)
         return draw
 
+    def _file_key(self) -> tuple:
+        """The training file and the chain's slice of the state, as the fits and appearances are kept."""
+        stat = self.data_path.stat()
+        return (str(self.data_path.resolve()), stat.st_mtime_ns, stat.st_size, *self.nets["dyn"].geometry.chain)
+
     def _appearance(self):
         """chain_fit's appearance, calibrated on the training file's last states (its image-only states
         when it has them), and the chain's segment length there (the median); one per file and process."""
         a, b = self.nets["dyn"].geometry.chain
-        stat = self.data_path.stat()
-        key = (str(self.data_path.resolve()), stat.st_mtime_ns, stat.st_size, a, b)
+        key = self._file_key()
         if key not in _LOOKS:
             with NdivDataset(self.data_path) as ds:
                 n = len(ds.array("states/id"))
