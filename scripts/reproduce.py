@@ -51,8 +51,8 @@ QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10
          "planning": False}  # its planning evaluation (220 s for the three ball runs) would take make demo past 6 min
 # Where F takes the current state from in the evaluations, per task (default: its read-out of the image).
 # Rope's F adds its motion to the rope fitted to the image on the task's own drawing (`--f-current fitted`):
-# 0.09 cm per particle against its encoder's 2.2, F 24.7% of no-move's error for ndiv's samples against 70%
-# reading the image (docs/results.md). The fits cost ~11 s per held-out state and run.
+# 0.09 cm per particle against its encoder's 2.2, F 24.6% of no-move's error for ndiv's samples (Table 1)
+# against 72% added to the encoder's read-out (docs/results.md). The fits cost ~11 s per state and F encoder.
 F_CURRENT = {"rope": "fitted"}
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 # Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at
