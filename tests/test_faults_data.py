@@ -239,15 +239,21 @@ def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp
     import weakref
 
     from ndiv_data.io.h5write import write_h5
+    from ndiv_data.io.signals import _state as signals_state
 
     class Handle:
         pass
 
+    seen = {}  # what the callback found, for the failure message: the test has failed rarely in full runs
+
     def cleanup(_):
+        seen.update(thread=threading.current_thread().name, handler=signal.getsignal(signal.SIGINT),
+                    mask=signal.pthread_sigmask(signal.SIG_BLOCK, []))
         # To this thread: the process-wide os.kill may be taken by another thread (the test session has a
         # few), whose C handler can then run after the write, not inside the callback this test is about.
         signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
         sum(range(1000))  # the handler runs inside the callback, where Python would swallow its exception
+        seen["recorded"] = signals_state["pending"]
 
     def fill(f):
         handle = Handle()
@@ -256,8 +262,13 @@ def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp
         f["x"] = np.arange(10)
 
     (tmp_path / "s.h5").write_bytes(b"before")
-    with pytest.raises(KeyboardInterrupt):
+    try:
         write_h5(tmp_path / "s.h5", fill)
+    except KeyboardInterrupt:
+        pass
+    else:
+        pytest.fail(f"the interrupt was lost; in the callback: {seen}; after: {signals_state}, "
+                    f"handler {signal.getsignal(signal.SIGINT)}")
     assert (tmp_path / "s.h5").read_bytes() == b"before" and leftovers(tmp_path) == []
 
 
