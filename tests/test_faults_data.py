@@ -244,7 +244,7 @@ def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp
     class Handle:
         pass
 
-    seen = {}  # what the callback found, for the failure message: the test has failed rarely in full runs
+    seen = {}  # what the callback found, for the failure message
 
     def cleanup(_):
         seen.update(thread=threading.current_thread().name, handler=signal.getsignal(signal.SIGINT),
@@ -262,13 +262,18 @@ def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp
         f["x"] = np.arange(10)
 
     (tmp_path / "s.h5").write_bytes(b"before")
+    # Python's own SIGINT handler for the test: a test session started in the background by a
+    # non-interactive shell (`cmd &`) inherits SIGINT ignored, and the held-back signal then goes,
+    # correctly, to SIG_IGN
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         write_h5(tmp_path / "s.h5", fill)
     except KeyboardInterrupt:
         pass
     else:
-        pytest.fail(f"the interrupt was lost; in the callback: {seen}; after: {signals_state}, "
-                    f"handler {signal.getsignal(signal.SIGINT)}")
+        pytest.fail(f"the interrupt was lost; in the callback: {seen}; after: {signals_state}")
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert (tmp_path / "s.h5").read_bytes() == b"before" and leftovers(tmp_path) == []
 
 
