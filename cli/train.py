@@ -96,6 +96,7 @@ def evaluate_command(
 
     from ndiv_cli.common import progress_bar
     from ndiv_train.evaluation.evaluate import evaluate_run, summary_lines
+    from ndiv_train.train.runs import read_run_json
 
     out = out or run_dir / "eval.json"
     with ExitStack() as stack:
@@ -104,8 +105,9 @@ def evaluate_command(
             task = bar.add_task("evaluate", total=total)
             return lambda k: bar.advance(task, k)
 
+        data = Path(read_run_json(run_dir)["data"]) if f_current == "fitted" else None
         result = evaluate_run(run_dir, dense, out, sparse=sparse, n=n, progress_factory=factory, f_current=f_current,
-                              drawing=_drawing(run_dir, f_current))
+                              drawing=_drawing(data, f_current))
     print("\n".join(summary_lines(result)))
     console.print(f"wrote {out} ({result['runtime_s']} s)")
 
@@ -125,15 +127,14 @@ def report_command(
         console.print(f"wrote {path}")
 
 
-def _drawing(run_dir: Path, f_current: str):
-    """The task's own drawing of the run's training file, on which a "fitted" current state is refined
-    (TrainedRun.drawing); None for the other currents."""
+def _drawing(data: Optional[Path], f_current: str):
+    """The task's own drawing of a run's training file `data`, on which a "fitted" current state is
+    refined (TrainedRun.drawing); None for the other currents."""
     if f_current != "fitted":
         return None
     from ndiv_data import outcomes
-    from ndiv_train.train.runs import read_run_json
 
-    return outcomes.drawing(Path(read_run_json(run_dir)["data"]))
+    return outcomes.drawing(data)
 
 
 def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_row, goal_field, goal_point,
@@ -146,7 +147,7 @@ def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_
     run = load_run(run_dir, device=device)
     forwards = [load_run(path, device=device) for path in f_run or []]
     for forward in forwards or [run]:
-        forward.f_current, forward.drawing = f_current, _drawing(forward.run_dir, f_current)
+        forward.f_current, forward.drawing = f_current, _drawing(forward.data_path, f_current)
     run.forward_from(MeanForward(forwards) if len(forwards) > 1 else (forwards[0] if forwards else None))
     inp = plan.state_input(run, data, state, state_vector, image)
     if f_current == "given" and inp.state is None:

@@ -147,16 +147,21 @@ def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: di
     log.run(f"fit {run.name}", argv, threads_env(threads))
 
 
+def current_of(task: str) -> str:
+    """`--f-current` of the task's evaluations (F_CURRENT, else read)."""
+    return F_CURRENT.get(task, "read")
+
+
 def evaluate_argv(run: Path, dense: Path, out: Path, cfg: dict, task: str) -> list[str]:
     argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(dense), "--out", str(out),
-            "--f-current", F_CURRENT.get(task, "read")]
+            "--f-current", current_of(task)]
     return argv + (["--n", str(cfg["n_eval"])] if cfg["n_eval"] else [])
 
 
 def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int) -> None:
     """The held-out evaluation, re-simulated (eval.json), then the seen-states one if the data has it."""
     newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
-    current = F_CURRENT.get(task, "read")
+    current = current_of(task)
 
     def fresh(path: Path) -> bool:  # written after the last checkpoint, F predicting from `current`
         return (path.exists() and path.stat().st_mtime > newest
@@ -183,7 +188,7 @@ def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: i
         path.parent.mkdir(parents=True, exist_ok=True)
         log.run(f"planning {task_runs[0][0]}", [sys.executable, str(HERE / "evaluate_planning.py"), "--dense",
                                                  str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs],
-                                                 "--f-current", F_CURRENT.get(task_runs[0][0], "read"),
+                                                 "--f-current", current_of(task_runs[0][0]),
                                                  "--out", str(path)], threads_env(threads))
     return [path]
 

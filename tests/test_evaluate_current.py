@@ -40,8 +40,9 @@ def evals(tmp_path_factory):
     return root, out
 
 
-def _row(samples: dict, part: str) -> np.ndarray:
-    return next(v for k, v in samples.items() if k.startswith("ndiv/") and k.endswith(f"/{part}"))
+def _row(samples: dict, part: str, row: str = "ndiv") -> np.ndarray:
+    """The one test state's `part` of a row of samples.npz (row "state": the state itself)."""
+    return next(v for k, v in samples.items() if k.startswith(f"{row}/") and k.endswith(f"/{part}"))
 
 
 def test_each_current_is_recorded_and_predicts_as_the_run_does(evals):
@@ -53,8 +54,7 @@ def test_each_current_is_recorded_and_predicts_as_the_run_does(evals):
     low, high = run.info.action_low, run.info.action_high
     for current in CURRENTS:  # the saved actions predicted again outside the evaluation: the same next states
         samples = out[current][1]
-        state = next(v for k, v in samples.items() if k.startswith("state/") and k.endswith("/state"))
-        image = next(v for k, v in samples.items() if k.startswith("state/") and k.endswith("/image"))
+        state, image = _row(samples, "state", "state"), _row(samples, "image", "state")
         actions = (_row(samples, "actions") - low) / (high - low) * 2.0 - 1.0
         run.f_current = current
         run.drawing = outcomes.drawing(run.data_path) if current == "fitted" else None
@@ -72,7 +72,7 @@ def test_the_report_names_a_current_other_than_the_read_out(evals, tmp_path):
 
 def test_fits_are_shared_by_runs_that_read_an_image_alike(evals, monkeypatch):
     root, out = evals
-    image = next(v for k, v in out["read"][1].items() if k.startswith("state/") and k.endswith("/image"))[None]
+    image = _row(out["read"][1], "image", "state")[None]
     first = load_run(root / "run").fitted_states(image)  # fitted in the evaluations above, or here
     calls = []
     real = chain_fit.fit_chain

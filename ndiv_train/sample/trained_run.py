@@ -160,7 +160,7 @@ class TrainedRun:
                 for img, r in zip(images, read)]
         kind = "soft" if self.drawing is None else "drawn"
         if any((*k, kind) not in _FITS for k in keys):
-            look, rest = self._appearance()
+            look, rest = self._appearance(source)
         todo = [i for i, k in enumerate(keys) if (*k, "soft") not in _FITS]
         if todo:
             chains = chain_fit.fit_chain(images[todo], read[todo, a:b].reshape(len(todo), -1, 2), look, rest)
@@ -187,11 +187,11 @@ class TrainedRun:
         stat = self.data_path.stat()
         return (str(self.data_path.resolve()), stat.st_mtime_ns, stat.st_size, *self.nets["dyn"].geometry.chain)
 
-    def _appearance(self):
+    def _appearance(self, key: tuple):
         """chain_fit's appearance, calibrated on the training file's last states (its image-only states
-        when it has them), and the chain's segment length there (the median); one per file and process."""
+        when it has them), and the chain's segment length there (the median); one per file and process
+        (`key`: self._file_key())."""
         a, b = self.nets["dyn"].geometry.chain
-        key = self._file_key()
         if key not in _LOOKS:
             with NdivDataset(self.data_path) as ds:
                 n = len(ds.array("states/id"))
