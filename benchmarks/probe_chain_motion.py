@@ -1,14 +1,16 @@
 """How well does F's chain motion model (`dynamics = residual_chain`) predict a pushed rope, given the TRUE rope?
 
     .venv/bin/python benchmarks/probe_chain_motion.py DATA_DIR [--steps 6000] [--rows 32] [--lr 1e-3]
+        [--symmetry] [--dilated]
 
 Trains the chain part of the trainer's forward model (models/dynamics.py: ChainConv on chain_inputs, in
 the contact's frame) on the pushes of DATA_DIR/sparse.h5, reading each push's current rope from the file
 instead of from an image, with F's loss, Adam and --rows pushes a step (the rope presets: 8 states x 4
-rows). Printed every 2,000 steps: its error (evaluation/forward_error.py: mean particle distance, cm) on
-the training pushes and on 8,000 of the held-out pushes of DATA_DIR/dense.h5, beside no-move's. What
-an image read-out adds to that error is `benchmarks/probe_f_readout.py`'s. One thread, seed 0; the last
-line is one JSON object.
+rows; --symmetry and --dilated: the config fields f_symmetry and f_chain_dilated, each step's pushes
+with their mirrored and reversed copies, convolutions dilated 1, 2, 4). Printed every 2,000 steps: its
+error (evaluation/forward_error.py: mean particle distance, cm) on the training pushes and on 8,000 of
+the held-out pushes of DATA_DIR/dense.h5, beside no-move's. What an image read-out adds to that error is
+`benchmarks/probe_f_readout.py`'s. One thread, seed 0; the last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ndiv_data.io.reader import NdivDataset  # noqa: E402
 from ndiv_train.evaluation.forward_error import physical_error  # noqa: E402
 from ndiv_train.models import Sizes  # noqa: E402
-from ndiv_train.models.dynamics import ChainPush, ForwardDynamics, StateGeometry  # noqa: E402
+from ndiv_train.models.dynamics import ChainPush, ForwardDynamics, StateGeometry, chain_symmetries  # noqa: E402
 
 
 def pushes(path: Path, limit: int | None = None):
@@ -48,6 +50,9 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--rows", type=int, default=32)
     parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--symmetry", action="store_true",
+                        help="train on each push and its mirrored and reversed copies")
+    parser.add_argument("--dilated", action="store_true", help="the chain convolutions dilated 1, 2, 4")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -59,7 +64,7 @@ def main(argv=None) -> int:
     if geometry.chain is None or push is None:
         print(f"error: {args.data} is not a chain pushed at a point (residual_chain needs one)", file=sys.stderr)
         return 2
-    dyn = ForwardDynamics(16, info.action_dim, info.state_dim, 0, 128, "residual_chain", geometry, push)
+    dyn = ForwardDynamics(16, info.action_dim, info.state_dim, 0, 128, "residual_chain", geometry, push, args.dilated)
     mean, std = s.mean(0), s.std(0).clamp_min(1e-6)
     dyn.set_scales(mean, std, s, n)
     opt = torch.optim.Adam(dyn.chain_net.parameters(), args.lr)
@@ -76,7 +81,8 @@ def main(argv=None) -> int:
     gen, t0, out = torch.Generator().manual_seed(0), time.perf_counter(), {}
     for step in range(1, args.steps + 1):
         b = torch.randint(0, len(s), (args.rows,), generator=gen)
-        loss = dyn.loss(predict(s[b], a[b]), (n[b] - mean) / std)
+        current, action, nxt = (s[b], a[b], n[b]) if not args.symmetry else chain_symmetries(dyn, s[b], a[b], n[b])
+        loss = dyn.loss(predict(current, action), (nxt - mean) / std)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -86,7 +92,8 @@ def main(argv=None) -> int:
                    "seconds": round(time.perf_counter() - t0, 1)}
             print(f"step {step}: training {out['train_cm']:.2f} cm, held-out {out['held_out_cm']:.2f} cm "
                   f"(no-move {out['nomove_cm']:.2f}), {out['seconds']:.0f} s", flush=True)
-    print(json.dumps(out | {"data": str(args.data), "rows": args.rows, "lr": args.lr}))
+    print(json.dumps(out | {"data": str(args.data), "rows": args.rows, "lr": args.lr, "symmetry": args.symmetry,
+                            "dilated": args.dilated}))
     return 0
 
 

@@ -11,6 +11,7 @@ from torch import nn
 from ndiv_train.models.autoencoder import ConvAutoencoder, ConvStateEncoder, MlpAutoencoder, images_to_tensor
 from ndiv_train.models.cvae import PosteriorEncoder
 from ndiv_train.models.discriminator import Discriminator
+from ndiv_data.errors import NdivError
 from ndiv_train.models.dynamics import ChainPush, ForwardDynamics, StateGeometry, readout_width
 from ndiv_train.models.generator import Generator, mlp
 
@@ -41,6 +42,9 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
     push = None
     if cfg.dynamics == "residual_chain":
         push = ChainPush.of(sizes.action_units, sizes.action_low, sizes.action_high)
+    if cfg.f_symmetry and geometry.chain != (0, sizes.state_dim):
+        raise NdivError("f_symmetry mirrors and reverses a chain: it needs a state that is one chain of (x, y) "
+                        "points alone (the rope's)")
     if cfg.state_encoder == "conv":
         ae = ConvAutoencoder(sizes.image_size, f)
     else:
@@ -50,13 +54,13 @@ def build_models(cfg, sizes: Sizes) -> nn.ModuleDict:
         "ae": ae,
         "gen": Generator(f, cfg.latent_width, sizes.action_dim, cfg.hidden),
         "dyn": ForwardDynamics(f, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden, cfg.dynamics,
-                               geometry, push),
+                               geometry, push, cfg.f_chain_dilated),
     }
     if cfg.f_width != f:  # F on a wider feature of its own, from a stream of its own: the nets built after it
         with torch.random.fork_rng(devices=[]):  # get the initial weights they get without it
             torch.manual_seed(cfg.seed + 1)
             models["dyn"] = ForwardDynamics(cfg.f_width, sizes.action_dim, sizes.state_dim, image_feature, cfg.hidden,
-                                            cfg.dynamics, geometry, push)
+                                            cfg.dynamics, geometry, push, cfg.f_chain_dilated)
     if cfg.method == "vae":
         models["post"] = PosteriorEncoder(f, sizes.action_dim, cfg.latent_dim, cfg.hidden)
     else:

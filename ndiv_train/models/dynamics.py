@@ -30,6 +30,7 @@ Two forms (`dynamics` in the config):
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -112,6 +113,37 @@ def state_from_readout(geometry: StateGeometry, out: torch.Tensor, mean: torch.T
     return state
 
 
+def chain_symmetries(dyn, current: torch.Tensor, action: torch.Tensor, nxt: torch.Tensor):
+    """The pushes (current (R, S), normalised action (R, A), next state (R, S); physical units) and their
+    images under a chain's symmetries, (4R, ...) each: mirrored (y -> -y, the push's angle from the left
+    normal a -> pi - a), reversed (the points in the opposite order, the contact's arc s -> L - s with L the
+    chain's length, a -> a + pi) and both (s -> L - s, a -> -a). A rope on a table obeys them: the task's
+    simulator moves the mirrored push's rope to the mirrored outcome within 1e-4 cm per point on average
+    and the reversed one's within 0.002 cm (f_symmetry, docs/training.md). `dyn`: a residual_chain F whose
+    state is its chain alone."""
+    a, b = dyn.geometry.chain
+    low, high = dyn.action_low, dyn.action_high
+    phys = low + (action + 1) * 0.5 * (high - low)
+    points = current[:, a:b].unflatten(-1, (-1, 2))
+    length = (points[:, 1:] - points[:, :-1]).norm(dim=-1).sum(-1)
+    flip_y = torch.tensor([1.0, -1.0], device=current.device, dtype=current.dtype)
+    out = [(current, action, nxt)]
+    for mirror, reverse in ((True, False), (False, True), (True, True)):
+        moved = []
+        for state in (current, nxt):
+            pts = state[:, a:b].unflatten(-1, (-1, 2))
+            pts = pts * flip_y if mirror else pts
+            moved.append(torch.cat([state[:, :a], (pts.flip(-2) if reverse else pts).flatten(-2), state[:, b:]], -1))
+        p = phys.clone()
+        angle = math.pi - p[:, dyn.push.angle] if mirror else p[:, dyn.push.angle]
+        if reverse:
+            p[:, dyn.push.arc] = length - p[:, dyn.push.arc]
+            angle = angle + math.pi
+        p[:, dyn.push.angle] = wrap(angle)
+        out.append((moved[0], ((p - low) / (high - low) * 2 - 1).clamp(-1, 1), moved[1]))
+    return tuple(torch.cat(parts) for parts in zip(*out))
+
+
 def chain_frames(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(tangent, left normal), unit, at each point of chains (..., P, 2): central differences inside,
     one-sided at the ends."""
@@ -123,15 +155,16 @@ def chain_frames(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 class ChainConv(nn.Module):
     """Per-point inputs (R, P, C) of chains -> (R, P, 2): 1-D convolutions along the chain (kernel CHAIN_KERNEL,
-    three layers: each point sees 3 * (CHAIN_KERNEL // 2) neighbours on each side, 12 at kernel 9), the same
-    weights at every point; zero padding past the chain's ends."""
+    three layers: each point sees 3 * (CHAIN_KERNEL // 2) neighbours on each side, 12 at kernel 9; `dilated`:
+    the layers dilated by CHAIN_DILATIONS, 28 on each side at the same cost), the same weights at every
+    point; zero padding past the chain's ends."""
 
-    def __init__(self, inputs: int, width: int):
+    def __init__(self, inputs: int, width: int, dilated: bool = False):
         super().__init__()
-        pad = CHAIN_KERNEL // 2
         layers, size = [], inputs
-        for _ in range(3):
-            layers += [nn.Conv1d(size, width, CHAIN_KERNEL, padding=pad), nn.LeakyReLU(0.2)]
+        for d in CHAIN_DILATIONS if dilated else (1, 1, 1):
+            conv = nn.Conv1d(size, width, CHAIN_KERNEL, padding=d * (CHAIN_KERNEL // 2), dilation=d)
+            layers += [conv, nn.LeakyReLU(0.2)]
             size = width
         self.net = nn.Sequential(*layers, nn.Conv1d(width, 2, 1))
 
@@ -140,6 +173,7 @@ class ChainConv(nn.Module):
 
 
 CHAIN_KERNEL = 9
+CHAIN_DILATIONS = (1, 2, 4)  # f_chain_dilated: a 40-point rope's push reaches 28 points each way (12 undilated)
 CHAIN_WIDTH = 64  # channels of ChainConv's hidden layers
 CHAIN_INPUTS = 9  # chain_inputs' numbers per point, beside the normalised action
 CHAIN_CHUNK = 4096  # chains per pass of chain_motion without gradients
@@ -183,7 +217,7 @@ def wrap(x: torch.Tensor) -> torch.Tensor:
 class ForwardDynamics(nn.Module):
     def __init__(self, feature_dim: int, action_dim: int, state_dim: int, image_feature_dim: int = 0,
                  hidden: int = 128, mode: str = "direct", geometry: StateGeometry | None = None,
-                 push: ChainPush | None = None):
+                 push: ChainPush | None = None, dilated: bool = False):
         super().__init__()
         self.state_dim, self.mode = state_dim, mode
         self.geometry = geometry or StateGeometry(state_dim)
@@ -198,7 +232,7 @@ class ForwardDynamics(nn.Module):
                 if mode == "residual_action":  # the motion of the state from the action alone
                     self.motion_net = mlp([action_dim, hidden, hidden, hidden, state_dim])
                 if mode == "residual_chain":  # each point's motion in the contact's frame (chain_inputs)
-                    self.chain_net = ChainConv(action_dim + CHAIN_INPUTS, CHAIN_WIDTH)
+                    self.chain_net = ChainConv(action_dim + CHAIN_INPUTS, CHAIN_WIDTH, dilated)
             if push is not None:
                 self.register_buffer("action_low", torch.tensor(push.low, dtype=torch.float32))
                 self.register_buffer("action_high", torch.tensor(push.high, dtype=torch.float32))

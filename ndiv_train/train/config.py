@@ -70,6 +70,11 @@ class TrainConfig:
     # read-out still trains as f_readout says; docs/planning.md)
     f_steps: int = 0  # > 0: F (and its read-out) train in the first f_steps stage-2 steps only, then stay as they are;
     # F draws no random numbers, so G, D and the cVAE are the same either way (0: every step)
+    f_symmetry: bool = False  # with dynamics = residual_chain and f_motion_state = true, F's chain motion also
+    # trains on each push mirrored, reversed and both, which a rope's physics obeys (models/dynamics.py,
+    # chain_symmetries): 600 pushes teach it as 2,400
+    f_chain_dilated: bool = False  # residual_chain's convolutions dilated 1, 2, 4: each point sees 28 points each
+    # way along the chain instead of 12, at the same cost
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
     # motion (in the object's frame where the state has a pose) to the current state read from the feature;
     # residual_local: residual, and a chain's points (the rope's) each move in their own tangent/normal frame;
@@ -162,6 +167,12 @@ class TrainConfig:
                             "and a residual dynamics")
         if self.f_motion_state not in F_MOTION_STATES:
             raise NdivError(f"unknown f_motion_state {self.f_motion_state!r} (choose one of {', '.join(F_MOTION_STATES)})")
+        chain_only = [name for name in ("f_symmetry", "f_chain_dilated") if getattr(self, name)]
+        if chain_only and self.dynamics != "residual_chain":
+            raise NdivError(f"{chain_only[0]} is for F's chain motion: it needs dynamics = residual_chain")
+        if self.f_symmetry and self.f_motion_state != "true":
+            raise NdivError("f_symmetry trains the chain motion on pushes of the true state turned about: it needs "
+                            "f_motion_state = true")
         if self.f_motion_state == "true" and self.dynamics == "direct":
             raise NdivError("f_motion_state = true trains a motion added to the true state: it needs a residual dynamics")
         if self.f_encoder == "state" and self.state_encoder != "conv":

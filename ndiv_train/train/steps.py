@@ -7,7 +7,7 @@ import torch
 
 from ndiv_train.train import losses
 from ndiv_train.models import ae_input, condition_on, draw_latents
-from ndiv_train.models.dynamics import readout_target
+from ndiv_train.models.dynamics import chain_symmetries, readout_target
 
 
 def unwrap(module):
@@ -171,16 +171,20 @@ def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
     rows = rows[:, : cfg.f_samples_per_state].reshape(-1)
     feature = feats["f_state"][data.state_index[rows]]
     current = data.states_state[data.state_index[rows]] if cfg.f_motion_state == "true" else None
-    pred_state, pred_image_feature = nets["dyn"](feature, data.action[rows], current)
-    target = data.state_norm.forward(data.next_state[rows])
+    action, nxt = data.action[rows], data.next_state[rows]
+    if cfg.f_symmetry:  # each push, and its images under the chain's symmetries (F's chain motion only)
+        current, action, nxt = chain_symmetries(unwrap(nets["dyn"]), current, action, nxt)
+        feature = feature.repeat(4, 1)
+    pred_state, pred_image_feature = nets["dyn"](feature, action, current)
+    target = data.state_norm.forward(nxt)
     if cfg.dynamics != "direct":  # the motion, and the readout of the current state from every known image
         loss = unwrap(nets["dyn"]).loss(pred_state, target)
         if cfg.f_readout == "own":  # (the encoder's head, f_readout = encoder, stays as stage 1 left it)
             loss = loss + readout_loss(cfg, data, feats, unwrap(nets["dyn"]), rows)
     else:
         loss = losses.l2_loss(pred_state, target)
-    if pred_image_feature.shape[-1]:
-        loss = loss + losses.l2_loss(pred_image_feature, feats["next"][rows])
+    if pred_image_feature.shape[-1]:  # the next image's feature: of the file's pushes only (no images of the copies)
+        loss = loss + losses.l2_loss(pred_image_feature[: len(rows)], feats["next"][rows])
     opts["dyn"].zero_grad(set_to_none=True)
     loss.backward()
     opts["dyn"].step()
