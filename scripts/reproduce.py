@@ -6,8 +6,8 @@
 Multi-state tasks (rope, roller) get 10 held-out states (`--test-states 10`, `--dense-n 8000`: n = 4,000
 samples per state and row), 20,000 image-only states for the encoders (`--image-states 20000`), and
 dense_seen.h5 (`--seen-states 4`, the first four training states); every run of them is evaluated
-on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.md section 7; not
-re-simulated), which the report shows as separate tables.
+on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.md section 7;
+re-simulated as the held-out one is), which the report shows as separate tables.
 
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
 report, scripts/resimulate.py, scripts/evaluate_planning.py: the proposals of each task's runs for goals,
@@ -159,22 +159,24 @@ def evaluate_argv(run: Path, dense: Path, out: Path, cfg: dict, task: str) -> li
 
 
 def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int) -> None:
-    """The held-out evaluation, re-simulated (eval.json), then the seen-states one if the data has it."""
+    """The held-out evaluation (eval.json), then the seen-states one if the data has it (eval_seen.json),
+    each re-simulated."""
     newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
     current = current_of(task)
 
     def fresh(path: Path) -> bool:  # written after the last checkpoint, F predicting from `current`
         return (path.exists() and path.stat().st_mtime > newest
                 and json.loads(path.read_text()).get("f_current", "read") == current)
-    done = run / "eval.json"
-    if not (fresh(done) and "resimulated" in json.loads(done.read_text())):
-        log.run(f"evaluate {run.name}", evaluate_argv(run, data / "dense.h5", done, cfg, task), threads_env(threads))
-        log.run(f"resimulate {run.name}", [sys.executable, str(HERE / "resimulate.py"), str(done),
-                                            "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
-    seen = run / "eval_seen.json"
-    if (data / "dense_seen.h5").exists() and not fresh(seen):
-        log.run(f"evaluate {run.name} on seen states",
-                evaluate_argv(run, data / "dense_seen.h5", seen, cfg, task), threads_env(threads))
+    def resimulated(path: Path) -> bool:
+        return fresh(path) and "resimulated" in json.loads(path.read_text())
+
+    done, seen = run / "eval.json", run / "eval_seen.json"
+    for path, dense, what in ((done, data / "dense.h5", ""), (seen, data / "dense_seen.h5", " on seen states")):
+        if path is seen and not dense.exists() or resimulated(path):
+            continue
+        log.run(f"evaluate {run.name}{what}", evaluate_argv(run, dense, path, cfg, task), threads_env(threads))
+        log.run(f"resimulate {run.name}{what}", [sys.executable, str(HERE / "resimulate.py"), str(path),
+                                                  "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
 
 
 def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: int) -> list[Path]:

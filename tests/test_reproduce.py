@@ -83,3 +83,27 @@ def test_the_full_run_adds_ndiv_codes_on_ball_only_and_methods_names_every_row(t
     named = rep.planned_runs(tmp_path, ["rope"], ["ndiv", "ndiv+codes"], [1, 2], {})
     assert [(run.name, seed) for _, run, _, seed in named] == [("rope-ndiv-s1", 1), ("rope-ndiv-s2", 2),
                                                                ("rope-ndiv+codes-s1", 1), ("rope-ndiv+codes-s2", 2)]
+
+
+def test_both_evaluations_of_a_multi_state_run_are_resimulated_and_then_skipped(tmp_path):
+    rep = load_script("reproduce")
+    data, run = tmp_path / "data", tmp_path / "rope-ndiv-s0"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "step_0000010.pt").write_bytes(b"")
+    data.mkdir()
+    for name in ("dense.h5", "dense_seen.h5"):
+        (data / name).write_bytes(b"")
+    labels = []
+
+    class Capture:
+        def run(self, label, argv, env=None):
+            labels.append(label)
+            if label.startswith("resimulate"):  # what the two commands leave behind
+                json.dump({"f_current": rep.current_of("rope"), "resimulated": {}}, open(argv[2], "w"))
+
+    rep.evaluate(Capture(), data, "rope", run, dict(rep.FULL), 1)
+    assert labels == ["evaluate rope-ndiv-s0", "resimulate rope-ndiv-s0", "evaluate rope-ndiv-s0 on seen states",
+                      "resimulate rope-ndiv-s0 on seen states"]
+    labels.clear()
+    rep.evaluate(Capture(), data, "rope", run, dict(rep.FULL), 1)
+    assert labels == []
