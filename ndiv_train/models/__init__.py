@@ -8,10 +8,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from ndiv_data.errors import NdivError
 from ndiv_train.models.autoencoder import ConvAutoencoder, ConvStateEncoder, MlpAutoencoder, images_to_tensor
 from ndiv_train.models.cvae import PosteriorEncoder
 from ndiv_train.models.discriminator import Discriminator
-from ndiv_data.errors import NdivError
 from ndiv_train.models.dynamics import ChainPush, ForwardDynamics, StateGeometry, readout_width
 from ndiv_train.models.generator import Generator, mlp
 

@@ -119,7 +119,7 @@ def chain_symmetries(dyn, current: torch.Tensor, action: torch.Tensor, nxt: torc
     normal a -> pi - a), reversed (the points in the opposite order, the contact's arc s -> L - s with L the
     chain's length, a -> a + pi) and both (s -> L - s, a -> -a). A rope on a table obeys them: the task's
     simulator moves the mirrored push's rope to the mirrored outcome within 1e-4 cm per point on average
-    and the reversed one's within 0.002 cm (f_symmetry, docs/training.md). `dyn`: a residual_chain F whose
+    and the reversed one's within 0.003 cm (f_symmetry, docs/training.md). `dyn`: a residual_chain F whose
     state is its chain alone."""
     a, b = dyn.geometry.chain
     low, high = dyn.action_low, dyn.action_high
