@@ -123,7 +123,7 @@ def chain_symmetries(dyn, current: torch.Tensor, action: torch.Tensor, nxt: torc
     state is its chain alone."""
     a, b = dyn.geometry.chain
     low, high = dyn.action_low, dyn.action_high
-    phys = low + (action + 1) * 0.5 * (high - low)
+    phys = dyn.push_units(action)
     points = current[:, a:b].unflatten(-1, (-1, 2))
     length = (points[:, 1:] - points[:, :-1]).norm(dim=-1).sum(-1)
     flip_y = torch.tensor([1.0, -1.0], device=current.device, dtype=current.dtype)
@@ -312,13 +312,17 @@ class ForwardDynamics(nn.Module):
             nxt[..., idx] = wrap(nxt[..., idx])
         return (nxt - self.mean) / self.std, image_feature
 
+    def push_units(self, action: torch.Tensor) -> torch.Tensor:
+        """Normalised actions (..., A) in the push's physical units (the action box F was built with)."""
+        return self.action_low + (action + 1) * 0.5 * (self.action_high - self.action_low)
+
     def chain_motion(self, points: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(..., P, 2) motion of each point of chains (..., P, 2) pushed by normalised actions (..., A), in units
         of the motion's RMS: chain_net on chain_inputs, turned from the contact's frame to the table's. Without
         gradients it runs in chunks of CHAIN_CHUNK chains (an evaluation's 40,000 pushes x 40 points)."""
         lead = action.shape[:-1]
         points, action = points.reshape(-1, *points.shape[-2:]), action.reshape(-1, action.shape[-1])
-        phys = self.action_low + (action + 1) * 0.5 * (self.action_high - self.action_low)
+        phys = self.push_units(action)
         size = len(action) if torch.is_grad_enabled() else CHAIN_CHUNK
         parts = []
         for k in range(0, len(action), size):

@@ -174,7 +174,7 @@ def dynamics_step(cfg, data, feats, nets, opts, rows: torch.Tensor) -> dict:
     action, nxt = data.action[rows], data.next_state[rows]
     if cfg.f_symmetry:  # each push, and its images under the chain's symmetries (F's chain motion only)
         current, action, nxt = chain_symmetries(unwrap(nets["dyn"]), current, action, nxt)
-        feature = feature.repeat(4, 1)
+        feature = feature.repeat(len(action) // len(rows), 1)
     pred_state, pred_image_feature = nets["dyn"](feature, action, current)
     target = data.state_norm.forward(nxt)
     if cfg.dynamics != "direct":  # the motion, and the readout of the current state from every known image
