@@ -164,15 +164,15 @@ def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int
     newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
     current = current_of(task)
 
-    def fresh(path: Path) -> bool:  # written after the last checkpoint, F predicting from `current`
-        return (path.exists() and path.stat().st_mtime > newest
-                and json.loads(path.read_text()).get("f_current", "read") == current)
-    def resimulated(path: Path) -> bool:
-        return fresh(path) and "resimulated" in json.loads(path.read_text())
+    def finished(path: Path) -> bool:  # written after the last checkpoint, F predicting from `current`, re-simulated
+        if not path.exists() or path.stat().st_mtime <= newest:
+            return False
+        saved = json.loads(path.read_text())
+        return saved.get("f_current", "read") == current and "resimulated" in saved
 
     done, seen = run / "eval.json", run / "eval_seen.json"
     for path, dense, what in ((done, data / "dense.h5", ""), (seen, data / "dense_seen.h5", " on seen states")):
-        if path is seen and not dense.exists() or resimulated(path):
+        if (path is seen and not dense.exists()) or finished(path):
             continue
         log.run(f"evaluate {run.name}{what}", evaluate_argv(run, dense, path, cfg, task), threads_env(threads))
         log.run(f"resimulate {run.name}{what}", [sys.executable, str(HERE / "resimulate.py"), str(path),
