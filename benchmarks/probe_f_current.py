@@ -8,11 +8,11 @@ G of --samples draws --n actions at each test state (seed: the state's index); t
 gives their true next states; each run of --f-runs predicts them through its F, reading the image and
 given the state (a run whose F maps the feature straight to the next state: reading only), and for a
 chain (rope) reading the image with its read-out fitted to it and refined on the task's drawing
-(f_current = fitted). Errors are
-evaluation/forward_error.py's, the code of Table 1's forward-model columns (mean particle or centre
-distance, cm; heading, degrees), beside `no-move` (the next state is the current one). `--mean` adds
-the mean of the --f-runs' predictions (an ensemble, sample/forward_mean.py). The last line is one
-JSON object.
+(f_current = fitted). Errors are evaluation/forward_error.py's, the code of Table 1's forward-model
+columns (mean particle or centre distance, cm; heading, degrees), beside `no-move` (the next state is the
+current one). `--symmetric` adds each chain F averaged over the chain's symmetries (TrainedRun.f_symmetric;
+every other row is F's net on the push alone), `--mean` the mean of the --f-runs' predictions (an
+ensemble, sample/forward_mean.py). The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -51,6 +51,8 @@ def main() -> None:
     parser.add_argument("--slide", type=float, nargs="*", default=[],
                         help="cm: also F given the chain slid this far along itself (how F's error grows "
                              "with a read-out's error along the rope, the fit's largest part)")
+    parser.add_argument("--symmetric", action="store_true",
+                        help="also each chain F's motion averaged over the chain's symmetries (TrainedRun.f_symmetric)")
     parser.add_argument("--mean", action="store_true",
                         help="also the mean of the --f-runs' predictions (sample/forward_mean.py), given and fitted")
     args = parser.parse_args()
@@ -58,30 +60,34 @@ def main() -> None:
     layout = truth.info.state_layout
     simulate, _ = simulators(truth)
     sampler = load_run(args.samples)
-    predictors = {}  # name: (run, its f_current, how far the given chain is slid, cm)
+    predictors = {}  # name: (run, its f_current, how far the given chain is slid, cm, f_symmetric)
     loaded = [load_run(path) for path in args.f_runs]
     for path, run in zip(args.f_runs, loaded):
-        predictors[f"{path} read"] = (run, "read", 0.0)
+        predictors[f"{path} read"] = (run, "read", 0.0, False)
         if run.config.dynamics != "direct":
-            predictors[f"{path} given"] = (run, "given", 0.0)
+            predictors[f"{path} given"] = (run, "given", 0.0, False)
             if run.nets["dyn"].geometry.chain is not None:
                 run.drawing = outcomes.drawing(run.data_path)  # "fitted": refined on the task's drawing
-                predictors[f"{path} fitted"] = (run, "fitted", 0.0)
-                predictors |= {f"{path} given, slid {cm:g} cm": (run, "given", cm) for cm in args.slide}
+                predictors[f"{path} fitted"] = (run, "fitted", 0.0, False)
+                predictors |= {f"{path} given, slid {cm:g} cm": (run, "given", cm, False) for cm in args.slide}
+                if args.symmetric:
+                    predictors |= {f"{path} {current}, symmetric": (run, current, 0.0, True)
+                                   for current in ("given", "fitted")}
     if args.mean:
         mean = MeanForward(loaded)  # the same runs: their fits are shared
         currents = ("given", "fitted") if mean.runs[0].nets["dyn"].geometry.chain is not None else ("given",)
-        predictors |= {f"mean of the F runs, {current}": (mean, current, 0.0) for current in currents}
-    for run, current, _ in predictors.values():  # every test state fitted at once (the run keeps the fits)
+        predictors |= {f"mean of the F runs, {current}": (mean, current, 0.0, False) for current in currents}
+    for run, current, *_ in predictors.values():  # every test state fitted at once (the run keeps the fits)
         if current == "fitted" and not isinstance(run, MeanForward):  # the mean's runs are among them
             run.fitted_states(np.stack([state.image for state in truth.states]))
     errors: dict = {name: [] for name in [*predictors, "no-move"]}
     for s, state in enumerate(truth.states):
         actions = sampler.sample_actions(state.state[None], state.image[None], args.n, rng=s)
         actual = np.asarray(simulate(state.state, sampler.denormalize(actions[0])), np.float64)
-        for name, (run, current, cm) in predictors.items():
+        for name, (run, current, cm, symmetric) in predictors.items():
             here = slide(state.state, run.nets["dyn"].geometry.chain, 0.01 * cm) if cm else state.state
             run.f_current = current
+            run.f_symmetric = symmetric
             errors[name].append(physical_error(layout, run.predict_next_state(here[None], state.image[None],
                                                                               actions)[0], actual))
         errors["no-move"].append(physical_error(layout, np.repeat(state.state[None], len(actual), 0), actual))

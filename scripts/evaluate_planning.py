@@ -62,13 +62,15 @@ def set_current(run, current: str) -> None:
         run.drawing = outcomes.drawing(run.data_path)
 
 
-def forward_runs(paths, current: str, device: str = "cpu") -> dict:
-    """{seed: run} of the runs whose F is to predict for the runs of their seed, F's current state set."""
+def forward_runs(paths, current: str, device: str = "cpu", plain: bool = False) -> dict:
+    """{seed: run} of the runs whose F is to predict for the runs of their seed, F's current state set
+    (`plain`: F's chain motion not averaged over the chain's symmetries)."""
     from ndiv_train.sample import load_run
 
     out = {}
     for path in paths or []:
         run = load_run(path, device=device)
+        run.f_symmetric = run.f_symmetric and not plain
         set_current(run, current)
         out[run.config.seed] = run
     return out
@@ -107,6 +109,10 @@ def main(argv=None) -> int:
                         help="runs whose F predicts for every row of their seed (default: each run's own F)")
     parser.add_argument("--f-mean", action="store_true",
                         help="every row ranked by the mean of all the --f-runs' predictions (an ensemble)")
+    parser.add_argument("--f-plain", action="store_true",
+                        help="F's chain motion as its net gives it for the push alone, not averaged over the "
+                             "chain's symmetries (what runs trained with f_symmetry predict by default: "
+                             "TrainedRun.f_symmetric)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch and Warp device")
     args = parser.parse_args(argv)
@@ -119,12 +125,13 @@ def main(argv=None) -> int:
 
         truth = load_truth(args.dense, max_states=args.states)
         runs: dict = {}
-        f_runs = forward_runs(args.f_runs, args.f_current, args.device)
+        f_runs = forward_runs(args.f_runs, args.f_current, args.device, args.f_plain)
         if args.f_mean and not f_runs:
             raise NdivError("--f-mean averages the F of --f-runs: give them")
         mean = MeanForward(f_runs.values()) if args.f_mean else None
         for path in sorted(args.runs):
             run = load_run(path, device=args.device)
+            run.f_symmetric = run.f_symmetric and not args.f_plain
             if mean is not None:
                 run.forward_from(mean)
             else:
@@ -144,6 +151,7 @@ def main(argv=None) -> int:
                                    weight=args.weight, floor=args.floor)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
                    "f_current": args.f_current, "f_runs": [str(p) for p in args.f_runs or []], "f_mean": args.f_mean,
+                   "forward_models": {str(r.run_dir): r.forward_model for rs in runs.values() for r in rs},
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}
         write_text_atomic(args.out, json.dumps(result, indent=1, sort_keys=True))
         for name, seeds in result["rows"].items():

@@ -12,6 +12,7 @@ from ndiv_data.errors import NdivError
 from ndiv_data.tasks import get_task
 from ndiv_train.models import Sizes, build_models
 from ndiv_train.models.dynamics import ChainPush, ForwardDynamics, StateGeometry, chain_symmetries
+from ndiv_train.sample import load_run
 from ndiv_train.train.checkpoint import list_checkpoints, load_checkpoint
 from ndiv_train.train.config import TrainConfig
 from ndiv_train.train.fit import fit
@@ -101,6 +102,17 @@ def test_f_symmetry_and_dilation_change_f_alone(tmp_path):
         for key, value in plain[name].items():
             assert torch.equal(value, sym[name][key]), f"{name}.{key}"
     assert any(not torch.equal(v, sym["dyn"][k]) for k, v in plain["dyn"].items() if k.startswith("chain_net."))
+    # A run trained on the copies predicts their mean by default (TrainedRun.f_symmetric); one without, not.
+    runs = {name: load_run(tmp_path / name) for name in ("plain", "sym")}
+    assert runs["sym"].f_symmetric and not runs["plain"].f_symmetric
+    run = runs["sym"]
+    run.f_current = "given"
+    states, images, _ = run.load_states(data, [0])
+    actions = np.random.default_rng(0).uniform(-1, 1, (1, 16, 2)).astype(np.float32)
+    averaged = run.predict_next_state(states, images, actions)
+    run.f_symmetric = False
+    assert run.forward_model["symmetric"] is False
+    assert not np.allclose(averaged, run.predict_next_state(states, images, actions), atol=1e-6)
 
 
 def test_f_symmetry_asks_for_a_chain_motion_on_the_true_state():
@@ -116,3 +128,24 @@ def test_f_symmetry_asks_for_a_chain_motion_on_the_true_state():
     sizes = Sizes(2, 7, 16, layout, ("m", "rad"), (0.0, -math.pi), (0.3, math.pi))
     with pytest.raises(NdivError, match="one chain of \\(x, y\\) points alone"):
         build_models(cfg, sizes)
+
+
+def test_the_motion_averaged_over_the_symmetries_obeys_them_exactly():
+    """average_symmetries: the motion of a mirrored or reversed push is the mirrored or reversed motion of
+    the push, to float rounding (an untrained chain net alone is off by a large part of the motion), and
+    the mean includes the plain prediction."""
+    torch.manual_seed(0)
+    dyn = rope_model(dilated=True)
+    current, action, nxt = pushes()
+    copies, turned, _ = chain_symmetries(dyn, current, action, nxt)
+    r, flip_y = len(current), torch.tensor([1.0, -1.0])
+    with torch.no_grad():
+        plain_all = dyn.chain_motion(copies.view(4 * r, -1, 2), turned)
+        dyn.average_symmetries = True
+        averaged_all = dyn.chain_motion(copies.view(4 * r, -1, 2), turned)
+    for name, motion in (("plain", plain_all), ("averaged", averaged_all)):
+        first = motion[:r]
+        expected = torch.cat([first, first * flip_y, first.flip(-2), (first * flip_y).flip(-2)])
+        gap = (motion - expected).abs().max() / first.abs().max()
+        assert (gap < 1e-5) if name == "averaged" else (gap > 0.05), (name, float(gap))
+    assert not torch.allclose(plain_all[:r], averaged_all[:r], atol=1e-3)

@@ -41,7 +41,7 @@ def test_another_runs_forward_model_predicts_and_is_named(ball_run, ball_dir, tm
     assert np.array_equal(borrowed.predict_next_state(states, images, actions),
                           early.predict_next_state(states, images, actions))
     assert not np.allclose(early.predict_next_state(states, images, actions), own)
-    assert borrowed.forward_model == {"run": str(early.run_dir), "current": "read"}
+    assert borrowed.forward_model == {"run": str(early.run_dir), "current": "read", "symmetric": False}
     borrowed.forward_from(None)
     assert np.array_equal(borrowed.predict_next_state(states, images, actions), own)
     with pytest.raises(NdivError, match="predicts for runs of its own training file only"):
@@ -50,7 +50,8 @@ def test_another_runs_forward_model_predicts_and_is_named(ball_run, ball_dir, tm
     argv = ["propose", "--run", str(ball_run.run_dir), "--data", str(ball_dir / "dense.h5"), "--state", "0",
             "--goal", "0.1,0.1", "-m", "50", "--f-run", str(ball_run.run_dir), "--out", str(out)]
     assert run_cli(app, "ndiv-train", argv) == 0, capsys.readouterr().err
-    assert json.loads(out.read_text())["forward_model"] == {"run": str(ball_run.run_dir), "current": "read"}
+    expected = {"run": str(ball_run.run_dir), "current": "read", "symmetric": False}
+    assert json.loads(out.read_text())["forward_model"] == expected
     assert run_cli(app, "ndiv-train", argv + ["--f-run", str(ball_run.run_dir)]) == 0, capsys.readouterr().err
     assert json.loads(out.read_text())["forward_model"]["run"] == f"mean of {ball_run.run_dir}, {ball_run.run_dir}"
 
@@ -76,3 +77,10 @@ def test_a_mean_of_forward_models_predicts_their_mean(ball_run, ball_dir, tmp_pa
         MeanForward([ball_run, SimpleNamespace(data_path=tmp_path / "other.h5", f_current="read")])
     with pytest.raises(NdivError, match="read the current state alike"):
         MeanForward([ball_run, SimpleNamespace(data_path=ball_run.data_path, f_current="given")])
+
+
+def test_only_a_chain_forward_model_averages_its_symmetries(ball_run):
+    with pytest.raises(NdivError, match="averages a chain's symmetries"):
+        ball_run.f_symmetric = True
+    ball_run.f_symmetric = False  # turning it off is always allowed
+    assert ball_run.forward_model["symmetric"] is False

@@ -113,6 +113,32 @@ def state_from_readout(geometry: StateGeometry, out: torch.Tensor, mean: torch.T
     return state
 
 
+SYMMETRIES = ((True, False), (False, True), (True, True))  # (mirror, reverse) of the three copies, in order
+
+
+def chain_image(points: torch.Tensor, mirror: bool, reverse: bool) -> torch.Tensor:
+    """Chains (R, P, 2) mirrored (y -> -y) and/or reversed (the points in the opposite order); each is its own
+    inverse, so the same call takes a copy's motion back to the original chain's frame."""
+    points = points * points.new_tensor([1.0, -1.0]) if mirror else points
+    return points.flip(-2) if reverse else points
+
+
+def push_image(dyn, phys: torch.Tensor, length: torch.Tensor, mirror: bool, reverse: bool) -> torch.Tensor:
+    """Pushes (R, A) in physical units, turned as chain_image turns their chains of length `length` (R,):
+    mirrored, the angle from the left normal a -> pi - a; reversed, the arc s -> L - s and a -> a + pi."""
+    p = phys.clone()
+    angle = math.pi - p[:, dyn.push.angle] if mirror else p[:, dyn.push.angle]
+    if reverse:
+        p[:, dyn.push.arc] = length - p[:, dyn.push.arc]
+        angle = angle + math.pi
+    p[:, dyn.push.angle] = wrap(angle)
+    return p
+
+
+def chain_length(points: torch.Tensor) -> torch.Tensor:
+    return (points[..., 1:, :] - points[..., :-1, :]).norm(dim=-1).sum(-1)
+
+
 def chain_symmetries(dyn, current: torch.Tensor, action: torch.Tensor, nxt: torch.Tensor):
     """The pushes (current (R, S), normalised action (R, A), next state (R, S); physical units) and their
     images under a chain's symmetries, (4R, ...) each: mirrored (y -> -y, the push's angle from the left
@@ -124,22 +150,14 @@ def chain_symmetries(dyn, current: torch.Tensor, action: torch.Tensor, nxt: torc
     a, b = dyn.geometry.chain
     low, high = dyn.action_low, dyn.action_high
     phys = dyn.push_units(action)
-    points = current[:, a:b].unflatten(-1, (-1, 2))
-    length = (points[:, 1:] - points[:, :-1]).norm(dim=-1).sum(-1)
-    flip_y = torch.tensor([1.0, -1.0], device=current.device, dtype=current.dtype)
+    length = chain_length(current[:, a:b].unflatten(-1, (-1, 2)))
     out = [(current, action, nxt)]
-    for mirror, reverse in ((True, False), (False, True), (True, True)):
+    for mirror, reverse in SYMMETRIES:
         moved = []
         for state in (current, nxt):
-            pts = state[:, a:b].unflatten(-1, (-1, 2))
-            pts = pts * flip_y if mirror else pts
-            moved.append(torch.cat([state[:, :a], (pts.flip(-2) if reverse else pts).flatten(-2), state[:, b:]], -1))
-        p = phys.clone()
-        angle = math.pi - p[:, dyn.push.angle] if mirror else p[:, dyn.push.angle]
-        if reverse:
-            p[:, dyn.push.arc] = length - p[:, dyn.push.arc]
-            angle = angle + math.pi
-        p[:, dyn.push.angle] = wrap(angle)
+            pts = chain_image(state[:, a:b].unflatten(-1, (-1, 2)), mirror, reverse)
+            moved.append(torch.cat([state[:, :a], pts.flatten(-2), state[:, b:]], -1))
+        p = push_image(dyn, phys, length, mirror, reverse)
         out.append((moved[0], ((p - low) / (high - low) * 2 - 1).clamp(-1, 1), moved[1]))
     return tuple(torch.cat(parts) for parts in zip(*out))
 
@@ -225,6 +243,7 @@ class ForwardDynamics(nn.Module):
             raise NdivError("dynamics = residual_chain needs a chain state (one metres field of >= 3 points) and an "
                             "action with one field in metres (the contact's arc length) and one in radians")
         self.push = push
+        self.average_symmetries = False  # chain_motion's mean over the chain's symmetries (set for prediction)
         self.net = mlp([feature_dim + action_dim, hidden, hidden, hidden, state_dim + image_feature_dim])
         if mode != "direct":
             with torch.random.fork_rng(devices=[]):  # the nets built after F keep the initial weights they get without it
@@ -318,10 +337,26 @@ class ForwardDynamics(nn.Module):
 
     def chain_motion(self, points: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(..., P, 2) motion of each point of chains (..., P, 2) pushed by normalised actions (..., A), in units
-        of the motion's RMS: chain_net on chain_inputs, turned from the contact's frame to the table's. Without
-        gradients it runs in chunks of CHAIN_CHUNK chains (an evaluation's 40,000 pushes x 40 points)."""
+        of the motion's RMS: chain_net on chain_inputs, turned from the contact's frame to the table's. With
+        `average_symmetries` set, the mean of that and of the motions of the push's three images under the
+        chain's symmetries (chain_symmetries' copies), each taken back to this chain's frame: a prediction
+        that obeys the symmetries exactly."""
         lead = action.shape[:-1]
         points, action = points.reshape(-1, *points.shape[-2:]), action.reshape(-1, action.shape[-1])
+        motion = self._chain_motion(points, action)
+        if self.average_symmetries:
+            phys, length = self.push_units(action), chain_length(points)
+            low, high = self.action_low, self.action_high
+            for mirror, reverse in SYMMETRIES:
+                turned = ((push_image(self, phys, length, mirror, reverse) - low) / (high - low) * 2 - 1).clamp(-1, 1)
+                moved = self._chain_motion(chain_image(points, mirror, reverse), turned)
+                motion = motion + chain_image(moved, mirror, reverse)
+            motion = motion / (1 + len(SYMMETRIES))
+        return motion.reshape(*lead, *points.shape[-2:])
+
+    def _chain_motion(self, points: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """chain_motion of chains (R, P, 2) and actions (R, A), one image; without gradients in chunks of
+        CHAIN_CHUNK chains (an evaluation's 40,000 pushes x 40 points)."""
         phys = self.push_units(action)
         size = len(action) if torch.is_grad_enabled() else CHAIN_CHUNK
         parts = []
@@ -331,7 +366,7 @@ class ForwardDynamics(nn.Module):
             act = action[k:k + size, None, :].expand(-1, points.shape[-2], -1)
             out = self.chain_net(torch.cat([act, x], -1))
             parts.append(out[..., :1] * tangent + out[..., 1:] * normal)
-        return torch.cat(parts).reshape(*lead, *points.shape[-2:])
+        return torch.cat(parts)
 
     def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """L2 between standardised next states; in the residual form angle differences are wrapped."""

@@ -44,6 +44,16 @@ class MeanForward:
         for run in self.runs:
             run.f_current = value
 
+    @property
+    def f_symmetric(self) -> bool:
+        """Whether every run's F averages a chain's symmetries (TrainedRun.f_symmetric)."""
+        return all(r.f_symmetric for r in self.runs)
+
+    @f_symmetric.setter
+    def f_symmetric(self, value: bool) -> None:
+        for run in self.runs:
+            run.f_symmetric = value
+
     def predict_next_state(self, states, images, actions) -> np.ndarray:
         """(M, n, S): the mean of the runs' predictions (TrainedRun.predict_next_state)."""
         return np.mean([r.predict_next_state(states, images, actions) for r in self.runs], axis=0)

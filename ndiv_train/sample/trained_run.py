@@ -59,6 +59,7 @@ class TrainedRun:
         restore(saved, self.nets)
         self.state_norm = Standardizer(saved["state_mean"].to(device), saved["state_std"].to(device))
         self._f_current, self._f_run = "read", None
+        self.f_symmetric = self.config.f_symmetry  # an F trained on the chain's symmetric copies predicts their mean
         # The task's own drawing, states (N, S) and a size -> (N, size, size, 3) uint8, of the state alone
         # (ndiv_data.outcomes.drawing(run.data_path), set by code that imports both packages): with it,
         # f_current = "fitted" refines its fit on that drawing (sample/chain_refine.py).
@@ -225,6 +226,24 @@ class TrainedRun:
                             "are not a chain read from images")
         self._f_current = value
 
+    @property
+    def f_symmetric(self) -> bool:
+        """Whether F's chain motion is the mean over the chain's symmetries (ForwardDynamics.chain_motion's
+        average_symmetries): the push as given, mirrored, reversed and both, each motion taken back to the
+        given chain's frame."""
+        return "dyn" in self.nets and bool(getattr(self.nets["dyn"], "average_symmetries", False))
+
+    @f_symmetric.setter
+    def f_symmetric(self, value: bool) -> None:
+        if not value:
+            if "dyn" in self.nets:
+                self.nets["dyn"].average_symmetries = False
+            return
+        if self.config.dynamics != "residual_chain" or self.nets["dyn"].geometry.chain != (0, self.info.state_dim):
+            raise NdivError(f"f_symmetric averages a chain's symmetries: {self.run_dir}'s F does not move a state "
+                            "that is one chain alone (dynamics = residual_chain)")
+        self.nets["dyn"].average_symmetries = True
+
     def forward_from(self, other: "TrainedRun | None") -> None:
         """Predict next states with another run's F (and its f_current), trained on the same file: every
         row of a comparison ranked by one forward model (or several: sample/forward_mean.py's MeanForward).
@@ -236,9 +255,10 @@ class TrainedRun:
 
     @property
     def forward_model(self) -> dict:
-        """Which F predicts for this run: {"run": its folder, "current": its f_current}."""
+        """Which F predicts for this run: {"run": its folder, "current": its f_current, "symmetric": its
+        f_symmetric}."""
         src = self if self._f_run is None else self._f_run
-        return {"run": str(src.run_dir), "current": src.f_current}
+        return {"run": str(src.run_dir), "current": src.f_current, "symmetric": src.f_symmetric}
 
     def predict_next_state(self, states, images, actions) -> np.ndarray:
         """(M, n, S) next states in physical units, through F, for normalised actions (M, n, A); F adds
