@@ -125,14 +125,15 @@ def chain_image(points: torch.Tensor, mirror: bool, reverse: bool) -> torch.Tens
 
 def push_image(dyn, phys: torch.Tensor, length: torch.Tensor, mirror: bool, reverse: bool) -> torch.Tensor:
     """Pushes (R, A) in physical units, turned as chain_image turns their chains of length `length` (R,):
-    mirrored, the angle from the left normal a -> pi - a; reversed, the arc s -> L - s and a -> a + pi."""
+    mirrored, the angle from the left normal a -> pi - a; reversed, the arc s -> L - s and a -> a + pi.
+    Returned normalised to F's action box, [-1, 1] (the inverse of dyn.push_units, clamped)."""
     p = phys.clone()
     angle = math.pi - p[:, dyn.push.angle] if mirror else p[:, dyn.push.angle]
     if reverse:
         p[:, dyn.push.arc] = length - p[:, dyn.push.arc]
         angle = angle + math.pi
     p[:, dyn.push.angle] = wrap(angle)
-    return p
+    return ((p - dyn.action_low) / (dyn.action_high - dyn.action_low) * 2 - 1).clamp(-1, 1)
 
 
 def chain_length(points: torch.Tensor) -> torch.Tensor:
@@ -148,7 +149,6 @@ def chain_symmetries(dyn, current: torch.Tensor, action: torch.Tensor, nxt: torc
     and the reversed one's within 0.003 cm (f_symmetry, docs/training.md). `dyn`: a residual_chain F whose
     state is its chain alone."""
     a, b = dyn.geometry.chain
-    low, high = dyn.action_low, dyn.action_high
     phys = dyn.push_units(action)
     length = chain_length(current[:, a:b].unflatten(-1, (-1, 2)))
     out = [(current, action, nxt)]
@@ -157,8 +157,7 @@ def chain_symmetries(dyn, current: torch.Tensor, action: torch.Tensor, nxt: torc
         for state in (current, nxt):
             pts = chain_image(state[:, a:b].unflatten(-1, (-1, 2)), mirror, reverse)
             moved.append(torch.cat([state[:, :a], pts.flatten(-2), state[:, b:]], -1))
-        p = push_image(dyn, phys, length, mirror, reverse)
-        out.append((moved[0], ((p - low) / (high - low) * 2 - 1).clamp(-1, 1), moved[1]))
+        out.append((moved[0], push_image(dyn, phys, length, mirror, reverse), moved[1]))
     return tuple(torch.cat(parts) for parts in zip(*out))
 
 
@@ -346,9 +345,8 @@ class ForwardDynamics(nn.Module):
         motion = self._chain_motion(points, action)
         if self.average_symmetries:
             phys, length = self.push_units(action), chain_length(points)
-            low, high = self.action_low, self.action_high
             for mirror, reverse in SYMMETRIES:
-                turned = ((push_image(self, phys, length, mirror, reverse) - low) / (high - low) * 2 - 1).clamp(-1, 1)
+                turned = push_image(self, phys, length, mirror, reverse)
                 moved = self._chain_motion(chain_image(points, mirror, reverse), turned)
                 motion = motion + chain_image(moved, mirror, reverse)
             motion = motion / (1 + len(SYMMETRIES))
