@@ -62,15 +62,22 @@ def set_current(run, current: str) -> None:
         run.drawing = outcomes.drawing(run.data_path)
 
 
-def forward_runs(paths, current: str, device: str = "cpu", plain: bool = False) -> dict:
-    """{seed: run} of the runs whose F is to predict for the runs of their seed, F's current state set
-    (`plain`: F's chain motion not averaged over the chain's symmetries)."""
+def load(path, device: str, plain: bool):
+    """The run at `path`; `plain`: its F's chain motion not averaged over the chain's symmetries."""
     from ndiv_train.sample import load_run
 
+    run = load_run(path, device=device)
+    if plain:
+        run.f_symmetric = False
+    return run
+
+
+def forward_runs(paths, current: str, device: str = "cpu", plain: bool = False) -> dict:
+    """{seed: run} of the runs whose F is to predict for the runs of their seed, F's current state set
+    (`plain`: as in load)."""
     out = {}
     for path in paths or []:
-        run = load_run(path, device=device)
-        run.f_symmetric = run.f_symmetric and not plain
+        run = load(path, device, plain)
         set_current(run, current)
         out[run.config.seed] = run
     return out
@@ -120,7 +127,6 @@ def main(argv=None) -> int:
         from ndiv_train.evaluation.planning import evaluate_planning
         from ndiv_train.evaluation.references import load_train
         from ndiv_train.evaluation.truth import load_truth
-        from ndiv_train.sample import load_run
         from ndiv_train.sample.forward_mean import MeanForward
 
         truth = load_truth(args.dense, max_states=args.states)
@@ -130,8 +136,7 @@ def main(argv=None) -> int:
             raise NdivError("--f-mean averages the F of --f-runs: give them")
         mean = MeanForward(f_runs.values()) if args.f_mean else None
         for path in sorted(args.runs):
-            run = load_run(path, device=args.device)
-            run.f_symmetric = run.f_symmetric and not args.f_plain
+            run = load(path, args.device, args.f_plain)
             if mean is not None:
                 run.forward_from(mean)
             else:

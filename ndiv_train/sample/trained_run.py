@@ -231,7 +231,7 @@ class TrainedRun:
         """Whether F's chain motion is the mean over the chain's symmetries (ForwardDynamics.chain_motion's
         average_symmetries): the push as given, mirrored, reversed and both, each motion taken back to the
         given chain's frame."""
-        return "dyn" in self.nets and bool(getattr(self.nets["dyn"], "average_symmetries", False))
+        return "dyn" in self.nets and self.nets["dyn"].average_symmetries
 
     @f_symmetric.setter
     def f_symmetric(self, value: bool) -> None:
