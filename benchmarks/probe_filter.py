@@ -1,0 +1,128 @@
+"""What a run's own plausibility buys as a sample filter: G's draws at each held-out state, the lowest
+scored dropped, scored like a table row and re-simulated, beside `train` and the unfiltered run.
+
+    .venv/bin/python benchmarks/probe_filter.py --runs runs/rope-ndiv-s? --dense data/rope/dense.h5
+        [--keep 0.95,0.9,0.8] [--scores d,stretch,both] [--n 4000] [--resim 1000]
+
+At a state, G draws n / q candidates (one draw, shared by every row of the state); the row keeps the n
+with the highest score, in the order drawn. The scores are plan/propose.py's, which never see the
+hidden set: `d` is D's score, `stretch` minus G's latent stretch (log |dG/dz|), `both` their sum, each
+standardised over the candidates. keep = 1 is the run's own row. Every row is scored by
+evaluation/scoring.py (JSD, SW, validity, coverage) against the state's truth half, and its first
+--resim actions re-simulated (outcome validity, scripts/resimulate.py's rule: in a cell and within the
+outcome limits). `train` (the pooled training actions) goes through the same code. Three diagnostic
+rows read the hidden set or the simulator, to show what a perfect filter would give: the first n
+candidates inside a cell, the first n that are also outcome-valid when simulated from the state, and
+the training actions that are outcome-valid from it. Mean over the test states, then over runs. The
+last line is one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ndiv_data.tasks import get_task  # noqa: E402
+from ndiv_train.evaluation.references import load_train  # noqa: E402
+from ndiv_train.evaluation.scoring import score_actions  # noqa: E402
+from ndiv_train.evaluation.truth import load_truth  # noqa: E402
+from ndiv_train.plan.propose import _standard, latent_stretch  # noqa: E402
+from ndiv_train.sample import load_run  # noqa: E402
+
+DIAGNOSTIC_POOL = 2  # candidates per kept sample for the diagnostic rows (rope keeps ~0.6 of them)
+KEYS = ("jsd", "sw", "validity", "coverage", "outcome_validity")
+
+
+def draw_scored(run, state, m: int, rng) -> tuple[np.ndarray, dict]:
+    """m normalised actions of G at the state and {score name: (m,) score}, higher = more plausible."""
+    states, images = state.state[None].astype(np.float32), state.image[None]
+    feature = run.conditioning(states, images)
+    z = run.draw_latents(1, m, rng)
+    eps = None
+    if run.sampling_noise > 0:
+        eps = rng.standard_normal((1, m, feature.shape[-1])).astype(np.float32)
+    actions = run.sample_actions(states, images, m, z=z, eps=eps, feature=feature)
+    stretch = -_standard(latent_stretch(run, states, images, z, eps, actions, feature=feature))
+    scores = {"stretch": stretch}
+    d = run.plausibility(states, images, actions, feature=feature)
+    if d is not None:
+        scores["d"] = _standard(d[0] if np.ndim(d) == 2 else d)
+        scores["both"] = scores["d"] + stretch
+    return actions[0].astype(np.float64), scores
+
+
+def allowed_mask(task, state, truth, actions: np.ndarray) -> np.ndarray:
+    """(n,) whether each (normalised) action stays in a cell and within the outcome limits, simulated."""
+    physical = truth.denormalize(actions).astype(np.float32)
+    starts = np.repeat(state.state[None], len(physical), axis=0).astype(np.float32)
+    simulated = task.simulate(starts, physical, "cpu")
+    return task.outcome_valid(starts, physical, simulated) & (state.region.component(physical) >= 0)
+
+
+def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: int) -> dict:
+    """{row: mean scores over the test states} for one run, `train` included."""
+    run = load_run(run_dir)
+    per_row: dict[str, list[dict]] = {}
+    for s, state in enumerate(truth.states):
+        rng = np.random.default_rng(1000 + s)
+        m = max(int(np.ceil(n / min(keeps))), DIAGNOSTIC_POOL * n)
+        actions, scores = draw_scored(run, state, m, rng)
+        replay = train.for_state(state.row)[0]
+        rows = {"train": replay, "run": actions[:n]}
+        # diagnostics that read the hidden set and the simulator: what perfect filters would give
+        in_cell = np.flatnonzero(state.region.component(truth.denormalize(actions)) >= 0)
+        allowed = np.flatnonzero(allowed_mask(task, state, truth, actions))
+        for row, kept in (("in a cell only (hidden set)", in_cell), ("outcome-valid only (simulator)", allowed)):
+            if len(kept) >= n:
+                rows[row] = actions[kept[:n]]
+        rows["train, outcome-valid only (simulator)"] = replay[allowed_mask(task, state, truth, replay)]
+        for name in names:
+            if name not in scores:
+                continue
+            for q in keeps:
+                pool = int(np.ceil(n / q))
+                order = np.argsort(-scores[name][:pool], kind="stable")[:n]
+                rows[f"{name} keep {q:g}"] = actions[:pool][np.sort(order)]
+        for row, a in rows.items():
+            out = score_actions(a, state, truth)
+            out["outcome_validity"] = float(allowed_mask(task, state, truth, a[:resim]).mean())
+            per_row.setdefault(row, []).append({k: float(out[k]) for k in KEYS})
+        print(f"  {run_dir.name} state {s}: " + ", ".join(f"{r} {per_row[r][-1]['validity']:.3f}" for r in rows),
+              file=sys.stderr)
+    return {row: {k: float(np.mean([p[k] for p in ps])) for k in KEYS} for row, ps in per_row.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, nargs="+", required=True)
+    parser.add_argument("--dense", type=Path, required=True)
+    parser.add_argument("--keep", default="0.95,0.9,0.8", help="fractions of the candidates kept")
+    parser.add_argument("--scores", default="d,stretch,both")
+    parser.add_argument("--n", type=int, default=4000, help="samples kept per state and row")
+    parser.add_argument("--resim", type=int, default=1000, help="of them re-simulated")
+    parser.add_argument("--states", type=int, help="test states to use (default: all)")
+    args = parser.parse_args()
+    keeps = [float(q) for q in args.keep.split(",")]
+    names = args.scores.split(",")
+    truth = load_truth(args.dense, n=args.n, max_states=args.states)
+    task = get_task(truth.task, **truth.sim_params)
+    results = {}
+    for run_dir in args.runs:
+        train = load_train(load_run(run_dir).data_path, truth)
+        results[run_dir.name] = probe_run(run_dir, truth, train, task, keeps, names, args.n, args.resim)
+    rows = list(next(iter(results.values())))
+    mean = {row: {k: float(np.mean([r[row][k] for r in results.values()])) for k in KEYS} for row in rows}
+    print(f"{'row':<40}" + "".join(f"{k:>18}" for k in KEYS))
+    for row in rows:
+        print(f"{row:<40}" + "".join(f"{mean[row][k]:>18.4f}" for k in KEYS))
+    print(json.dumps({"dense": str(args.dense), "n": args.n, "resim": args.resim, "mean": mean, "runs": results}))
+
+
+if __name__ == "__main__":
+    main()
