@@ -13,8 +13,10 @@ evaluation/scoring.py (JSD, SW, validity, coverage) against the state's truth ha
 outcome limits). `train` (the pooled training actions) goes through the same code. Three diagnostic
 rows read the hidden set or the simulator, to show what a perfect filter would give: the first n
 candidates inside a cell, the first n that are also outcome-valid when simulated from the state, and
-the training actions that are outcome-valid from it. Mean over the test states, then over runs. The
-last line is one JSON object.
+the training actions that are outcome-valid from it. One more applies the task's outcome limits to F's
+predicted outcome (`--f-current`; the keep-out disc from the true state): what a learned model of the
+limits on top of F could reach at best, alone and followed by the `stretch` filter at keep 0.9. Mean
+over the test states, then over runs. The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ndiv_data import outcomes  # noqa: E402
 from ndiv_data.tasks import get_task  # noqa: E402
 from ndiv_train.evaluation.references import load_train  # noqa: E402
 from ndiv_train.evaluation.scoring import score_actions  # noqa: E402
@@ -65,9 +68,18 @@ def allowed_mask(task, state, truth, actions: np.ndarray) -> np.ndarray:
     return task.outcome_valid(starts, physical, simulated) & (state.region.component(physical) >= 0)
 
 
-def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: int) -> dict:
+def limits_on_f(run, task, state, truth, actions: np.ndarray) -> np.ndarray:
+    """(n,) whether F's predicted outcome of each (normalised) action passes the task's outcome limits, the
+    keep-out disc taken from the true state: what a learned model of the limits on top of F could reach."""
+    predicted = run.predict_next_state(state.state[None], state.image[None], actions[None].astype(np.float32))[0]
+    starts = np.repeat(state.state[None], len(actions), axis=0).astype(np.float32)
+    return task.outcome_valid(starts, truth.denormalize(actions), predicted, simulated=False)
+
+
+def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: int, f_current: str) -> dict:
     """{row: mean scores over the test states} for one run, `train` included."""
     run = load_run(run_dir)
+    run.f_current, run.drawing = f_current, outcomes.drawing(run.data_path) if f_current == "fitted" else None
     per_row: dict[str, list[dict]] = {}
     for s, state in enumerate(truth.states):
         rng = np.random.default_rng(1000 + s)
@@ -78,9 +90,15 @@ def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: in
         # diagnostics that read the hidden set and the simulator: what perfect filters would give
         in_cell = np.flatnonzero(state.region.component(truth.denormalize(actions)) >= 0)
         allowed = np.flatnonzero(allowed_mask(task, state, truth, actions))
-        for row, kept in (("in a cell only (hidden set)", in_cell), ("outcome-valid only (simulator)", allowed)):
+        by_f = np.flatnonzero(limits_on_f(run, task, state, truth, actions)) if "dyn" in run.nets else []
+        for row, kept in (("in a cell only (hidden set)", in_cell), ("outcome-valid only (simulator)", allowed),
+                          ("limits on F's outcome (the rule)", by_f)):
             if len(kept) >= n:
                 rows[row] = actions[kept[:n]]
+        pool_f = by_f[:int(np.ceil(n / 0.9))]
+        if len(pool_f) >= n / 0.9:  # F's limits, then the tenth with the largest latent stretch dropped
+            rows["F's limits, then stretch keep 0.9"] = actions[np.sort(pool_f[np.argsort(-scores["stretch"][pool_f],
+                                                                                          kind="stable")[:n]])]
         rows["train, outcome-valid only (simulator)"] = replay[allowed_mask(task, state, truth, replay)]
         for name in names:
             if name not in scores:
@@ -107,6 +125,8 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=4000, help="samples kept per state and row")
     parser.add_argument("--resim", type=int, default=1000, help="of them re-simulated")
     parser.add_argument("--states", type=int, help="test states to use (default: all)")
+    parser.add_argument("--f-current", default="read", choices=("read", "fitted", "given"),
+                        help="F's current state, as `ndiv-train evaluate --f-current` (rope: fitted)")
     args = parser.parse_args()
     keeps = [float(q) for q in args.keep.split(",")]
     names = args.scores.split(",")
@@ -115,7 +135,8 @@ def main() -> None:
     results = {}
     for run_dir in args.runs:
         train = load_train(load_run(run_dir).data_path, truth)
-        results[run_dir.name] = probe_run(run_dir, truth, train, task, keeps, names, args.n, args.resim)
+        results[run_dir.name] = probe_run(run_dir, truth, train, task, keeps, names, args.n, args.resim,
+                                          args.f_current)
     rows = list(next(iter(results.values())))
     mean = {row: {k: float(np.mean([r[row][k] for r in results.values()])) for k in KEYS} for row in rows}
     print(f"{'row':<40}" + "".join(f"{k:>18}" for k in KEYS))

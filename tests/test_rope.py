@@ -139,6 +139,17 @@ def test_outcome_limits():
     np.testing.assert_array_equal(ok, [True, False, False, False, False])
 
 
+def test_a_predicted_rope_is_not_held_to_its_segment_lengths():
+    state = TASK.state_for(0, 0)
+    pts = state.reshape(-1, 2)
+    stretched = (pts - pts.mean(0)) * 1.05 + pts.mean(0)  # every segment 5% long, the rope where it was
+    nxt = np.stack([state, stretched.ravel(), (pts + [P.half_extent, 0.0]).ravel()])
+    starts = np.repeat(state[None], 3, axis=0)
+    np.testing.assert_array_equal(TASK.outcome_valid(starts, np.zeros((3, 3)), nxt), [True, False, False])
+    np.testing.assert_array_equal(TASK.outcome_valid(starts, np.zeros((3, 3)), nxt, simulated=False),
+                                  [True, True, False])
+
+
 def test_simulate_marks_ropes_not_at_rest():
     task = get_task("rope", max_steps=20)
     state = task.state_for(0, 0)[None]

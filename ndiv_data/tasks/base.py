@@ -101,8 +101,11 @@ class Task:
         """Next states (N, S) float32 for states (N, S) and actions (N, A) in physical units."""
         raise NotImplementedError
 
-    def outcome_valid(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> np.ndarray:
-        """Outcome limits checked after simulation (N,) bool; by default every outcome is allowed."""
+    def outcome_valid(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray,
+                      simulated: bool = True) -> np.ndarray:
+        """Outcome limits checked after simulation (N,) bool; by default every outcome is allowed.
+        `simulated = False`: next_states are a model's prediction, so the checks that only a simulated
+        rest state can meet (the rope's segment lengths) are skipped."""
         return np.ones(len(actions), dtype=bool)
 
     def render(self, states: np.ndarray, size: int) -> np.ndarray:

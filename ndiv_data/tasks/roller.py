@@ -76,8 +76,10 @@ class RollerTask(Task):
         axis = rigid_capsule.capsule_axis_points(np.asarray(state)[None], p, 9)[0]
         return keepout_disc(state, axis, p.half_extent, radius=(0.05, 0.1), gap=(0.05 + p.radius, 0.25 + p.radius))
 
-    def outcome_valid(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> np.ndarray:
-        """At rest, wholly on the table (both end caps), clear of the keep-out disc."""
+    def outcome_valid(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray,
+                      simulated: bool = True) -> np.ndarray:
+        """At rest, wholly on the table (both end caps), clear of the keep-out disc (every check holds for a
+        predicted pose as for a simulated one, so `simulated` changes nothing here)."""
         p = self.params
         nxt = np.asarray(next_states, np.float64)
         if len(nxt) == 0:

@@ -111,8 +111,10 @@ class RopeTask(Task):
         points = np.asarray(state).reshape(-1, 2)
         return keepout_disc(state, points, self.params.half_extent, radius=(0.05, 0.09), gap=(0.04, 0.12))
 
-    def outcome_valid(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> np.ndarray:
-        """At rest, on the table, out of the keep-out disc, not touching itself, no segment stretched > 1%."""
+    def outcome_valid(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray,
+                      simulated: bool = True) -> np.ndarray:
+        """At rest, on the table, out of the keep-out disc, not touching itself, no segment stretched > 1%
+        (the last for a simulated rest state only: a predicted rope's segments are the model's)."""
         p = self.params
         nxt = np.asarray(next_states, np.float64)
         if len(nxt) == 0:
@@ -123,7 +125,8 @@ class RopeTask(Task):
         ok &= np.abs(pts).max(axis=(1, 2)) <= p.half_extent - 0.5 * p.width
         discs = keepout_rows(states, self.keepout)
         ok &= outside_discs(pts, discs, clearance=0.5 * p.width)
-        ok &= rod_model.segment_stretch(pts, p) <= MAX_STRETCH
+        if simulated:
+            ok &= rod_model.segment_stretch(pts, p) <= MAX_STRETCH
         ok[ok] = ~rod_model.self_contact(pts[ok], p)
         return ok
 
