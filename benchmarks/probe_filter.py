@@ -76,6 +76,11 @@ def limits_on_f(run, task, state, truth, actions: np.ndarray) -> np.ndarray:
     return task.outcome_valid(starts, truth.denormalize(actions), predicted, simulated=False)
 
 
+def keep_top(index: np.ndarray, score: np.ndarray, n: int) -> np.ndarray:
+    """The n candidates of `index` with the highest score, in the order drawn."""
+    return np.sort(index[np.argsort(-score[index], kind="stable")[:n]])
+
+
 def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: int, f_current: str) -> dict:
     """{row: mean scores over the test states} for one run, `train` included."""
     run = load_run(run_dir)
@@ -90,23 +95,20 @@ def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: in
         # diagnostics that read the hidden set and the simulator: what perfect filters would give
         in_cell = np.flatnonzero(state.region.component(truth.denormalize(actions)) >= 0)
         allowed = np.flatnonzero(allowed_mask(task, state, truth, actions))
-        by_f = np.flatnonzero(limits_on_f(run, task, state, truth, actions)) if "dyn" in run.nets else []
+        by_f = np.flatnonzero(limits_on_f(run, task, state, truth, actions)) if "dyn" in run.nets else np.zeros(0, int)
         for row, kept in (("in a cell only (hidden set)", in_cell), ("outcome-valid only (simulator)", allowed),
                           ("limits on F's outcome (the rule)", by_f)):
             if len(kept) >= n:
                 rows[row] = actions[kept[:n]]
         pool_f = by_f[:int(np.ceil(n / 0.9))]
         if len(pool_f) >= n / 0.9:  # F's limits, then the tenth with the largest latent stretch dropped
-            rows["F's limits, then stretch keep 0.9"] = actions[np.sort(pool_f[np.argsort(-scores["stretch"][pool_f],
-                                                                                          kind="stable")[:n]])]
+            rows["F's limits, then stretch keep 0.9"] = actions[keep_top(pool_f, scores["stretch"], n)]
         rows["train, outcome-valid only (simulator)"] = replay[allowed_mask(task, state, truth, replay)]
         for name in names:
             if name not in scores:
                 continue
             for q in keeps:
-                pool = int(np.ceil(n / q))
-                order = np.argsort(-scores[name][:pool], kind="stable")[:n]
-                rows[f"{name} keep {q:g}"] = actions[:pool][np.sort(order)]
+                rows[f"{name} keep {q:g}"] = actions[keep_top(np.arange(int(np.ceil(n / q))), scores[name], n)]
         for row, a in rows.items():
             out = score_actions(a, state, truth)
             out["outcome_validity"] = float(allowed_mask(task, state, truth, a[:resim]).mean())
