@@ -15,8 +15,9 @@ rows read the hidden set or the simulator, to show what a perfect filter would g
 candidates inside a cell, the first n that are also outcome-valid when simulated from the state, and
 the training actions that are outcome-valid from it. One more applies the task's outcome limits to F's
 predicted outcome (`--f-current`; the keep-out disc from the true state): what a learned model of the
-limits on top of F could reach at best, alone and followed by the `stretch` filter at keep 0.9. Mean
-over the test states, then over runs. The last line is one JSON object.
+limits on top of F could reach at best, alone, followed by the `stretch` filter at keep 0.9, and without
+the disc (the table edge and self-contact: the limits that need F's outcome alone). Mean over the test
+states, then over runs. The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 from ndiv_train.plan.propose import _standard, latent_stretch  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
 
+FAR_DISC = np.array([1e3, 1e3, 0.0], np.float32)  # a keep-out disc no outcome comes near
 DIAGNOSTIC_POOL = 2  # candidates per kept sample for the diagnostic rows (rope keeps ~0.6 of them)
 KEYS = ("jsd", "sw", "validity", "coverage", "outcome_validity")
 
@@ -68,12 +70,19 @@ def allowed_mask(task, state, truth, actions: np.ndarray) -> np.ndarray:
     return task.outcome_valid(starts, physical, simulated) & (state.region.component(physical) >= 0)
 
 
-def limits_on_f(run, task, state, truth, actions: np.ndarray) -> np.ndarray:
+def limits_on_f(run, task, state, truth, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n,) whether F's predicted outcome of each (normalised) action passes the task's outcome limits, the
-    keep-out disc taken from the true state: what a learned model of the limits on top of F could reach."""
+    keep-out disc taken from the true state (what a learned model of the limits on top of F could reach),
+    and (n,) the same with the disc moved off the table (the limits that need F's outcome alone)."""
     predicted = run.predict_next_state(state.state[None], state.image[None], actions[None].astype(np.float32))[0]
     starts = np.repeat(state.state[None], len(actions), axis=0).astype(np.float32)
-    return task.outcome_valid(starts, truth.denormalize(actions), predicted, simulated=False)
+    check = lambda: task.outcome_valid(starts, truth.denormalize(actions), predicted, simulated=False)  # noqa: E731
+    with_disc = check()
+    task.keepout = lambda row: FAR_DISC  # an instance attribute over the task's method, removed below
+    try:
+        return with_disc, check()
+    finally:
+        del task.keepout
 
 
 def keep_top(index: np.ndarray, score: np.ndarray, n: int) -> np.ndarray:
@@ -95,9 +104,11 @@ def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: in
         # diagnostics that read the hidden set and the simulator: what perfect filters would give
         in_cell = np.flatnonzero(state.region.component(truth.denormalize(actions)) >= 0)
         allowed = np.flatnonzero(allowed_mask(task, state, truth, actions))
-        by_f = np.flatnonzero(limits_on_f(run, task, state, truth, actions)) if "dyn" in run.nets else np.zeros(0, int)
+        by_f, by_f_no_disc = (np.flatnonzero(ok) for ok in limits_on_f(run, task, state, truth, actions)) \
+            if "dyn" in run.nets else (np.zeros(0, int),) * 2
         for row, kept in (("in a cell only (hidden set)", in_cell), ("outcome-valid only (simulator)", allowed),
-                          ("limits on F's outcome (the rule)", by_f)):
+                          ("limits on F's outcome (the rule)", by_f),
+                          ("limits on F's outcome, no disc", by_f_no_disc)):
             if len(kept) >= n:
                 rows[row] = actions[kept[:n]]
         pool_f = by_f[:int(np.ceil(n / 0.9))]
