@@ -36,7 +36,7 @@ from ndiv_data.tasks import get_task  # noqa: E402
 from ndiv_train.evaluation.references import load_train  # noqa: E402
 from ndiv_train.evaluation.scoring import score_actions  # noqa: E402
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
-from ndiv_train.plan.propose import _standard, latent_stretch  # noqa: E402
+from ndiv_train.plan.propose import _standard, decode_candidates  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
 
 FAR_DISC = np.array([1e3, 1e3, 0.0], np.float32)  # a keep-out disc no outcome comes near
@@ -44,22 +44,14 @@ DIAGNOSTIC_POOL = 2  # candidates per kept sample for the diagnostic rows (rope 
 KEYS = ("jsd", "sw", "validity", "coverage", "outcome_validity")
 
 
-def draw_scored(run, state, m: int, rng) -> tuple[np.ndarray, dict]:
-    """m normalised actions of G at the state and {score name: (m,) score}, higher = more plausible."""
-    states, images = state.state[None].astype(np.float32), state.image[None]
-    feature = run.conditioning(states, images)
-    z = run.draw_latents(1, m, rng)
-    eps = None
-    if run.sampling_noise > 0:
-        eps = rng.standard_normal((1, m, feature.shape[-1])).astype(np.float32)
-    actions = run.sample_actions(states, images, m, z=z, eps=eps, feature=feature)
-    stretch = -_standard(latent_stretch(run, states, images, z, eps, actions, feature=feature))
-    scores = {"stretch": stretch}
-    d = run.plausibility(states, images, actions, feature=feature)
-    if d is not None:
-        scores["d"] = _standard(d[0] if np.ndim(d) == 2 else d)
-        scores["both"] = scores["d"] + stretch
-    return actions[0].astype(np.float64), scores
+def draw_scored(run, state, m: int, rng):
+    """m candidates of G at the state (plan/propose.py: actions, F's outcomes, D's score, latent stretch)
+    and {score name: (m,) score}, higher = more plausible."""
+    c = decode_candidates(run, state.state, state.image, run.draw_latents(1, m, rng)[0], rng)
+    scores = {"stretch": -_standard(c.stretch)}
+    if c.plausibility is not None:
+        scores["d"], scores["both"] = _standard(c.plausibility), c.score()
+    return c, scores
 
 
 def allowed_mask(task, state, truth, actions: np.ndarray) -> np.ndarray:
@@ -70,11 +62,10 @@ def allowed_mask(task, state, truth, actions: np.ndarray) -> np.ndarray:
     return task.outcome_valid(starts, physical, simulated) & (state.region.component(physical) >= 0)
 
 
-def limits_on_f(run, task, state, truth, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def limits_on_f(task, state, truth, actions: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n,) whether F's predicted outcome of each (normalised) action passes the task's outcome limits, the
     keep-out disc taken from the true state (what a learned model of the limits on top of F could reach),
     and (n,) the same with the disc moved off the table (the limits that need F's outcome alone)."""
-    predicted = run.predict_next_state(state.state[None], state.image[None], actions[None].astype(np.float32))[0]
     starts = np.repeat(state.state[None], len(actions), axis=0).astype(np.float32)
     check = lambda: task.outcome_valid(starts, truth.denormalize(actions), predicted, simulated=False)  # noqa: E731
     with_disc = check()
@@ -98,31 +89,35 @@ def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: in
     for s, state in enumerate(truth.states):
         rng = np.random.default_rng(1000 + s)
         m = max(int(np.ceil(n / min(keeps))), DIAGNOSTIC_POOL * n)
-        actions, scores = draw_scored(run, state, m, rng)
+        cands, scores = draw_scored(run, state, m, rng)
+        actions = cands.normalized.astype(np.float64)
+        allowed = allowed_mask(task, state, truth, actions)  # every candidate simulated once
         replay = train.for_state(state.row)[0]
-        rows = {"train": replay, "run": actions[:n]}
+        replay_allowed = allowed_mask(task, state, truth, replay)
+        # a row is candidate indices, or (actions, whether each is allowed) for the training actions
+        rows = {"train": (replay, replay_allowed), "run": np.arange(n)}
         # diagnostics that read the hidden set and the simulator: what perfect filters would give
         in_cell = np.flatnonzero(state.region.component(truth.denormalize(actions)) >= 0)
-        allowed = np.flatnonzero(allowed_mask(task, state, truth, actions))
-        by_f, by_f_no_disc = (np.flatnonzero(ok) for ok in limits_on_f(run, task, state, truth, actions)) \
-            if "dyn" in run.nets else (np.zeros(0, int),) * 2
-        for row, kept in (("in a cell only (hidden set)", in_cell), ("outcome-valid only (simulator)", allowed),
+        by_f, by_f_no_disc = (np.flatnonzero(ok) for ok in limits_on_f(task, state, truth, actions, cands.predicted))
+        for row, kept in (("in a cell only (hidden set)", in_cell),
+                          ("outcome-valid only (simulator)", np.flatnonzero(allowed)),
                           ("limits on F's outcome (the rule)", by_f),
                           ("limits on F's outcome, no disc", by_f_no_disc)):
             if len(kept) >= n:
-                rows[row] = actions[kept[:n]]
+                rows[row] = kept[:n]
         pool_f = by_f[:int(np.ceil(n / 0.9))]
         if len(pool_f) >= n / 0.9:  # F's limits, then the tenth with the largest latent stretch dropped
-            rows["F's limits, then stretch keep 0.9"] = actions[keep_top(pool_f, scores["stretch"], n)]
-        rows["train, outcome-valid only (simulator)"] = replay[allowed_mask(task, state, truth, replay)]
+            rows["F's limits, then stretch keep 0.9"] = keep_top(pool_f, scores["stretch"], n)
+        rows["train, outcome-valid only (simulator)"] = (replay[replay_allowed], replay_allowed[replay_allowed])
         for name in names:
             if name not in scores:
                 continue
             for q in keeps:
-                rows[f"{name} keep {q:g}"] = actions[keep_top(np.arange(int(np.ceil(n / q))), scores[name], n)]
-        for row, a in rows.items():
+                rows[f"{name} keep {q:g}"] = keep_top(np.arange(int(np.ceil(n / q))), scores[name], n)
+        for row, kept in rows.items():
+            a, ok = kept if isinstance(kept, tuple) else (actions[kept], allowed[kept])
             out = score_actions(a, state, truth)
-            out["outcome_validity"] = float(allowed_mask(task, state, truth, a[:resim]).mean())
+            out["outcome_validity"] = float(ok[:resim].mean())
             per_row.setdefault(row, []).append({k: float(out[k]) for k in KEYS})
         print(f"  {run_dir.name} state {s}: " + ", ".join(f"{r} {per_row[r][-1]['validity']:.3f}" for r in rows),
               file=sys.stderr)
