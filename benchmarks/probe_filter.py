@@ -54,12 +54,9 @@ def draw_scored(run, state, m: int, rng):
     return c, scores
 
 
-def allowed_mask(task, state, truth, actions: np.ndarray) -> np.ndarray:
-    """(n,) whether each (normalised) action stays in a cell and within the outcome limits, simulated."""
-    physical = truth.denormalize(actions).astype(np.float32)
-    starts = np.repeat(state.state[None], len(physical), axis=0).astype(np.float32)
-    simulated = task.simulate(starts, physical, "cpu")
-    return task.outcome_valid(starts, physical, simulated) & (state.region.component(physical) >= 0)
+def simulated(task, state, truth, actions: np.ndarray) -> dict:
+    """outcomes.simulate_checked of (normalised) actions from the test state: cell_valid, valid (n,)."""
+    return outcomes.simulate_checked(task, state.region, state.state, truth.denormalize(actions))
 
 
 def limits_on_f(task, state, truth, actions: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,13 +88,14 @@ def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: in
         m = max(int(np.ceil(n / min(keeps))), DIAGNOSTIC_POOL * n)
         cands, scores = draw_scored(run, state, m, rng)
         actions = cands.normalized.astype(np.float64)
-        allowed = allowed_mask(task, state, truth, actions)  # every candidate simulated once
+        checked = simulated(task, state, truth, actions)  # every candidate simulated once
+        allowed = checked["valid"]
         replay = train.for_state(state.row)[0]
-        replay_allowed = allowed_mask(task, state, truth, replay)
+        replay_allowed = simulated(task, state, truth, replay)["valid"]
         # a row is candidate indices, or (actions, whether each is allowed) for the training actions
         rows = {"train": (replay, replay_allowed), "run": np.arange(n)}
         # diagnostics that read the hidden set and the simulator: what perfect filters would give
-        in_cell = np.flatnonzero(state.region.component(truth.denormalize(actions)) >= 0)
+        in_cell = np.flatnonzero(checked["cell_valid"])
         by_f, by_f_no_disc = (np.flatnonzero(ok) for ok in limits_on_f(task, state, truth, actions, cands.predicted))
         for row, kept in (("in a cell only (hidden set)", in_cell),
                           ("outcome-valid only (simulator)", np.flatnonzero(allowed)),

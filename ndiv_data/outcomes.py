@@ -106,8 +106,15 @@ def verify(inp: StateInput, actions, device: str = "cpu") -> dict:
         raise NdivError(f"{inp.task}'s hidden cells differ per state: verify a state given as a row of a file "
                         "(--state)")
     region = task.region_for(inp.seed, inp.state_id if inp.state_id is not None else 0, inp.state)
+    return simulate_checked(task, region, inp.state, actions, device)
+
+
+def simulate_checked(task, region, state, actions, device: str = "cpu") -> dict:
+    """Simulate actions (k, A), physical units, from one state (S,) of `task` whose hidden set is `region`:
+    {next_states (k, S), cell_valid, outcome_valid, valid (k,) bool}; valid = in a valid cell and within
+    the outcome limits (what re-simulation scores as outcome validity, specs/evaluation.md)."""
     actions = np.asarray(actions, np.float32).reshape(-1, task.action_dim)
-    starts = np.repeat(inp.state[None], len(actions), axis=0)
+    starts = np.repeat(np.asarray(state, np.float32)[None], len(actions), axis=0)
     next_states = task.simulate(starts, actions, device)
     cell = region.component(actions) >= 0
     outcome = np.asarray(task.outcome_valid(starts, actions, next_states), bool)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ndiv_data import outcomes
 from ndiv_data.errors import NdivError
 from ndiv_train.evaluation import scoring
 from ndiv_train.evaluation.forward_error import forward_scores
@@ -46,10 +47,8 @@ def resimulate_eval(path, max_actions: int = 1000, device: str = "cpu") -> dict:
     for k, state in enumerate(truth.states):
         names = _rows_at(samples, state.row)
         actions = [samples[f"{name}/{state.row}/actions"][:max_actions] for name in names]
-        starts = np.repeat(state.state[None], sum(len(a) for a in actions), axis=0).astype(np.float32)
-        batch = np.concatenate(actions).astype(np.float32)
-        simulated = task.simulate(starts, batch, device)
-        allowed = task.outcome_valid(starts, batch, simulated) & (state.region.component(batch) >= 0)
+        checked = outcomes.simulate_checked(task, state.region, state.state, np.concatenate(actions), device)
+        simulated, allowed = checked["next_states"], checked["valid"]
         offsets = np.cumsum([0] + [len(a) for a in actions])
         for name, lo, hi in zip(names, offsets[:-1], offsets[1:]):
             scores = scoring.score_next(simulated[lo:hi], state, prefix="resim_")
