@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from ndiv_train.evaluation.scoring import score_actions  # noqa: E402
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 from ndiv_train.plan.propose import _standard, decode_candidates  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
+from ndiv_train.sample.outcome_check import auc, fit_check  # noqa: E402
 
 FAR_DISC = np.array([1e3, 1e3, 0.0], np.float32)  # a keep-out disc no outcome comes near
 DIAGNOSTIC_POOL = 2  # candidates per kept sample for the diagnostic rows (rope keeps ~0.6 of them)
@@ -78,10 +80,18 @@ def keep_top(index: np.ndarray, score: np.ndarray, n: int) -> np.ndarray:
     return np.sort(index[np.argsort(-score[index], kind="stable")[:n]])
 
 
-def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: int, f_current: str) -> dict:
+def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: int, f_current: str,
+              check_seed: int | None) -> dict:
     """{row: mean scores over the test states} for one run, `train` included."""
     run = load_run(run_dir)
     run.f_current, run.drawing = f_current, outcomes.drawing(run.data_path) if f_current == "fitted" else None
+    check = None
+    if check_seed is not None:
+        run.drawing = outcomes.drawing(run.data_path)
+        t0 = time.perf_counter()
+        check = fit_check(run, seed=check_seed)
+        print(f"  {run_dir.name}: outcome check fitted in {time.perf_counter() - t0:.0f} s, c {check.c:.3f}, "
+              f"validation AUC {check.validation_auc:.3f}", file=sys.stderr)
     per_row: dict[str, list[dict]] = {}
     for s, state in enumerate(truth.states):
         rng = np.random.default_rng(1000 + s)
@@ -106,6 +116,15 @@ def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: in
         pool_f = by_f[:int(np.ceil(n / 0.9))]
         if len(pool_f) >= n / 0.9:  # F's limits, then the tenth with the largest latent stretch dropped
             rows["F's limits, then stretch keep 0.9"] = keep_top(pool_f, scores["stretch"], n)
+        if check is not None:
+            p = check.probability(state.image, cands.predicted)
+            per_row.setdefault("check AUC against the simulator", []).append(
+                {k: float(auc(p[allowed], p[~allowed])) if 0 < allowed.sum() < len(allowed) else float("nan")
+                 for k in KEYS})
+            for q in keeps:
+                rows[f"learned check keep {q:g}"] = keep_top(np.arange(int(np.ceil(n / q))), p, n)
+            pool_c = keep_top(np.arange(int(np.ceil(n / 0.9 / 0.9))), p, int(np.ceil(n / 0.9)))
+            rows["learned check keep 0.9, then stretch keep 0.9"] = keep_top(pool_c, scores["stretch"], n)
         rows["train, outcome-valid only (simulator)"] = (replay[replay_allowed], replay_allowed[replay_allowed])
         for name in names:
             if name not in scores:
@@ -133,6 +152,8 @@ def main() -> None:
     parser.add_argument("--states", type=int, help="test states to use (default: all)")
     parser.add_argument("--f-current", default="read", choices=("read", "fitted", "given"),
                         help="F's current state, as `ndiv-train evaluate --f-current` (rope: fitted)")
+    parser.add_argument("--check-seed", type=int, help="fit the learned outcome check (sample/outcome_check.py) "
+                        "with this seed and add its rows")
     args = parser.parse_args()
     keeps = [float(q) for q in args.keep.split(",")]
     names = args.scores.split(",")
@@ -142,7 +163,7 @@ def main() -> None:
     for run_dir in args.runs:
         train = load_train(load_run(run_dir).data_path, truth)
         results[run_dir.name] = probe_run(run_dir, truth, train, task, keeps, names, args.n, args.resim,
-                                          args.f_current)
+                                          args.f_current, args.check_seed)
     rows = list(next(iter(results.values())))
     mean = {row: {k: float(np.mean([r[row][k] for r in results.values()])) for k in KEYS} for row in rows}
     print(f"{'row':<40}" + "".join(f"{k:>18}" for k in KEYS))

@@ -90,6 +90,8 @@ def evaluate_command(
     f_current: str = typer.Option("read", help="Where F takes the current state from: read (its read-out of the "
                                   "image), fitted (a rope fitted to its image on the task's own drawing; the "
                                   "reproduction's rope rows) or given (the true state vector)."),
+    check: bool = typer.Option(False, "--check", help="Add the row METHOD+check: G's draws kept by an outcome "
+                               "check learned from the training rows (image tasks; fitted here, 1-8 minutes)."),
 ) -> None:
     """Score a run and the reference rows against the dense ground truth (specs/evaluation.md)."""
     from contextlib import ExitStack
@@ -105,9 +107,10 @@ def evaluate_command(
             task = bar.add_task("evaluate", total=total)
             return lambda k: bar.advance(task, k)
 
-        data = Path(read_run_json(run_dir)["data"]) if f_current == "fitted" else None
+        data = Path(read_run_json(run_dir)["data"]) if f_current == "fitted" or check else None
+        drawing = _drawing(data, f_current == "fitted" or check)
         result = evaluate_run(run_dir, dense, out, sparse=sparse, n=n, progress_factory=factory, f_current=f_current,
-                              drawing=_drawing(data, f_current))
+                              drawing=drawing, check=check)
     print("\n".join(summary_lines(result)))
     console.print(f"wrote {out} ({result['runtime_s']} s)")
 
@@ -127,10 +130,10 @@ def report_command(
         console.print(f"wrote {path}")
 
 
-def _drawing(data: Optional[Path], f_current: str):
-    """The task's own drawing of a run's training file `data`, on which a "fitted" current state is
-    refined (TrainedRun.drawing); None for the other currents."""
-    if f_current != "fitted":
+def _drawing(data: Optional[Path], needed: bool):
+    """The task's own drawing of a run's training file `data` (TrainedRun.drawing: a "fitted" current state
+    is refined on it, the outcome check draws on it), None where not `needed`."""
+    if not needed:
         return None
     from ndiv_data import outcomes
 
@@ -147,7 +150,7 @@ def _proposals(run_dir, data, state, state_vector, image, goal, goal_data, goal_
     run = load_run(run_dir, device=device)
     forwards = [load_run(path, device=device) for path in f_run or []]
     for forward in forwards or [run]:
-        forward.f_current, forward.drawing = f_current, _drawing(forward.data_path, f_current)
+        forward.f_current, forward.drawing = f_current, _drawing(forward.data_path, f_current == "fitted")
     run.forward_from(MeanForward(forwards) if len(forwards) > 1 else (forwards[0] if forwards else None))
     inp = plan.state_input(run, data, state, state_vector, image)
     if f_current == "given" and inp.state is None:

@@ -125,13 +125,15 @@ def evaluate(truth: Truth, train: TrainSamples, samplers: dict, meta: dict, seed
 
 
 def evaluate_run(run_dir, dense, out, sparse=None, n=None, max_states=None, progress_factory=None,
-                 f_current: str = "read", drawing=None) -> dict:
+                 f_current: str = "read", drawing=None, check: bool = False) -> dict:
     """Evaluate a trained run (and its extra rows) against `dense`; write `out` (eval.json). F predicts the
-    next states from `f_current` (TrainedRun.f_current; "fitted" refined on `drawing`, TrainedRun.drawing)."""
+    next states from `f_current` (TrainedRun.f_current; "fitted" refined on `drawing`, TrainedRun.drawing);
+    `check` adds the `<method>+check` row (method_rows.CheckSampler, on `drawing`)."""
     from ndiv_train.evaluation.method_rows import open_run_samplers
 
     truth = load_truth(dense, n=n, max_states=max_states)
-    method, seed, samplers, run_sparse = open_run_samplers(run_dir, truth, f_current=f_current, drawing=drawing)
+    method, seed, samplers, run_sparse = open_run_samplers(run_dir, truth, f_current=f_current, drawing=drawing,
+                                                           check=check)
     sparse = sparse or run_sparse
     if sparse is None:
         raise NdivError(f"{run_dir} does not say which sparse file it was trained on: pass --sparse")

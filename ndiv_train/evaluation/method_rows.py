@@ -80,14 +80,37 @@ class DrsSampler(RunSampler):
         return np.concatenate(kept)[:n]
 
 
-def open_run_samplers(run_dir, truth: Truth, drs: bool = True, f_current: str = "read", drawing=None):
+class CheckSampler(RunSampler):
+    """G's draws kept by the learned outcome check (sample/outcome_check.py): n / KEEP candidates drawn, F
+    predicts each one's outcome, and the n the check finds likeliest valid are kept, in the order drawn."""
+
+    prior = None  # a filter changes which samples are kept, not the latent map: no interpolation row
+
+    def __init__(self, run, check):
+        super().__init__(run)
+        self.check = check
+
+    def sample(self, state: StateTruth, n: int, rng: np.random.Generator) -> np.ndarray:
+        from ndiv_train.sample.outcome_check import KEEP
+
+        cand = super().sample(state, int(np.ceil(n / KEEP)), rng)
+        p = self.check.probability(state.image, self.predict(state, cand))
+        return cand[np.sort(np.argsort(-p, kind="stable")[:n])]
+
+
+def open_run_samplers(run_dir, truth: Truth, drs: bool = True, f_current: str = "read", drawing=None,
+                      check: bool = False):
     """(row, seed, {row: sampler}, the run's sparse file) of a run, checked against the dense file; the
     row is the method, or the method marked with its variant (ndiv+codes), so variants never merge.
-    F predicts from `f_current` (TrainedRun.f_current), "fitted" refined on `drawing` (TrainedRun.drawing)."""
+    F predicts from `f_current` (TrainedRun.f_current), "fitted" refined on `drawing` (TrainedRun.drawing).
+    `check`: add the row `<method>+check`, G's draws kept by an outcome check fitted here (the run's seed)
+    on the training file, which needs `drawing`."""
     from ndiv_train.sample import load_run
 
     run = load_run(run_dir)
     run.f_current, run.drawing = f_current, drawing
+    if check and drawing is None:
+        raise NdivError("the outcome check draws F's outcomes on the task's drawing: it needs the drawing")
     if run.info.task != truth.task:
         raise NdivError(f"{run_dir} was trained on task {run.info.task}, but the dense file is task {truth.task}")
     if not (np.allclose(run.info.action_low, truth.low) and np.allclose(run.info.action_high, truth.high)):
@@ -96,4 +119,8 @@ def open_run_samplers(run_dir, truth: Truth, drs: bool = True, f_current: str = 
     samplers = {row: RunSampler(run)}
     if drs and "disc" in run.nets:
         samplers[f"{row}+drs"] = DrsSampler(run)
+    if check:
+        from ndiv_train.sample.outcome_check import fit_check
+
+        samplers[f"{row}+check"] = CheckSampler(run, fit_check(run, seed=int(run.config.seed)))
     return row, int(run.config.seed), samplers, run.data_path
