@@ -54,6 +54,10 @@ QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10
 # 0.09 cm per particle against its encoder's 2.2, F 24.6% of no-move's error for ndiv's samples (Table 1)
 # against 72% added to the encoder's read-out (docs/results.md). The fits cost ~11 s per state and F encoder.
 F_CURRENT = {"rope": "fitted"}
+# ndiv's evaluations on these tasks add the row ndiv+check (`--check`: G's draws kept by the outcome check
+# learned from the training rows, sample/outcome_check.py). Roller, 3 fits of the preset: SW 0.0579 -> 0.052
+# (`train` 0.0529), outcome validity 0.742 -> 0.78; ~1.5 minutes a run (docs/results.md).
+CHECK_TASKS = ("roller",)
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 # Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at
 # 8,000 dense rows each (the same 40,000 samples per row as 4 x 10,000), and 20,000 states rendered without
@@ -152,29 +156,32 @@ def current_of(task: str) -> str:
     return F_CURRENT.get(task, "read")
 
 
-def evaluate_argv(run: Path, dense: Path, out: Path, cfg: dict, task: str) -> list[str]:
+def evaluate_argv(run: Path, dense: Path, out: Path, cfg: dict, task: str, check: bool = False) -> list[str]:
     argv = [tool("ndiv-train"), "evaluate", "--run", str(run), "--dense", str(dense), "--out", str(out),
             "--f-current", current_of(task)]
-    return argv + (["--n", str(cfg["n_eval"])] if cfg["n_eval"] else [])
+    return argv + (["--n", str(cfg["n_eval"])] if cfg["n_eval"] else []) + (["--check"] if check else [])
 
 
-def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int) -> None:
+def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int, method: str = "") -> None:
     """The held-out evaluation (eval.json), then the seen-states one if the data has it (eval_seen.json),
     each re-simulated."""
     newest = max((p.stat().st_mtime for p in (run / "checkpoints").glob("*.pt")), default=float("inf"))
     current = current_of(task)
+    check = method == "ndiv" and task in CHECK_TASKS
 
-    def finished(path: Path) -> bool:  # written after the last checkpoint, F predicting from `current`, re-simulated
+    def finished(path: Path) -> bool:  # written after the last checkpoint, F from `current`, re-simulated, all rows
         if not path.exists() or path.stat().st_mtime <= newest:
             return False
         saved = json.loads(path.read_text())
-        return saved.get("f_current", "read") == current and "resimulated" in saved
+        has_check = any(row.endswith("+check") for row in saved.get("rows", {}))
+        return saved.get("f_current", "read") == current and "resimulated" in saved and has_check == check
 
     done, seen = run / "eval.json", run / "eval_seen.json"
     for path, dense, what in ((done, data / "dense.h5", ""), (seen, data / "dense_seen.h5", " on seen states")):
         if (path is seen and not dense.exists()) or finished(path):
             continue
-        log.run(f"evaluate {run.name}{what}", evaluate_argv(run, dense, path, cfg, task), threads_env(threads))
+        log.run(f"evaluate {run.name}{what}", evaluate_argv(run, dense, path, cfg, task, check),
+                threads_env(threads))
         log.run(f"resimulate {run.name}{what}", [sys.executable, str(HERE / "resimulate.py"), str(path),
                                                   "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
 
@@ -237,7 +244,7 @@ def main(argv=None) -> int:
 
     def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
         fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)
-        evaluate(log, folders[r[0]], r[0], r[1], cfg, threads)
+        evaluate(log, folders[r[0]], r[0], r[1], cfg, threads, r[2])
         with lock:
             left[r[0]] -= 1
             last = left[r[0]] == 0

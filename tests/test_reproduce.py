@@ -85,14 +85,20 @@ def test_the_full_run_adds_ndiv_codes_on_ball_only_and_methods_names_every_row(t
                                                                ("rope-ndiv+codes-s1", 1), ("rope-ndiv+codes-s2", 2)]
 
 
-def test_both_evaluations_of_a_multi_state_run_are_resimulated_and_then_skipped(tmp_path):
-    rep = load_script("reproduce")
-    data, run = tmp_path / "data", tmp_path / "rope-ndiv-s0"
+def fake_run(tmp_path, name: str, dense: tuple[str, ...]):
+    """(data folder, run folder): a run with one (empty) checkpoint and empty dense files `dense`."""
+    data, run = tmp_path / "data", tmp_path / name
     (run / "checkpoints").mkdir(parents=True)
     (run / "checkpoints" / "step_0000010.pt").write_bytes(b"")
     data.mkdir()
-    for name in ("dense.h5", "dense_seen.h5"):
-        (data / name).write_bytes(b"")
+    for file in dense:
+        (data / file).write_bytes(b"")
+    return data, run
+
+
+def test_both_evaluations_of_a_multi_state_run_are_resimulated_and_then_skipped(tmp_path):
+    rep = load_script("reproduce")
+    data, run = fake_run(tmp_path, "rope-ndiv-s0", ("dense.h5", "dense_seen.h5"))
     labels = []
 
     class Capture:
@@ -107,3 +113,31 @@ def test_both_evaluations_of_a_multi_state_run_are_resimulated_and_then_skipped(
     labels.clear()
     rep.evaluate(Capture(), data, "rope", run, dict(rep.FULL), 1)
     assert labels == []
+
+
+def test_ndivs_roller_evaluation_asks_for_the_check_row_and_is_redone_without_it(tmp_path):
+    rep = load_script("reproduce")
+    data, run = fake_run(tmp_path, "roller-ndiv-s0", ("dense.h5",))
+    calls, rows = [], {}
+
+    class Capture:
+        def run(self, label, argv, env=None):
+            calls.append((label, argv))
+            if label.startswith("resimulate"):
+                json.dump({"f_current": "read", "resimulated": {}, "rows": rows}, open(argv[2], "w"))
+
+    assert "roller" in rep.CHECK_TASKS
+    rows.update({"ndiv": {}})  # an evaluation without the check row
+    rep.evaluate(Capture(), data, "roller", run, dict(rep.FULL), 1, "ndiv")
+    assert "--check" in calls[0][1]
+    calls.clear()
+    rep.evaluate(Capture(), data, "roller", run, dict(rep.FULL), 1, "ndiv")
+    assert [label for label, _ in calls] == ["evaluate roller-ndiv-s0", "resimulate roller-ndiv-s0"]
+    rows.update({"ndiv+check": {}})
+    rep.evaluate(Capture(), data, "roller", run, dict(rep.FULL), 1, "ndiv")
+    calls.clear()
+    rep.evaluate(Capture(), data, "roller", run, dict(rep.FULL), 1, "ndiv")
+    assert calls == []
+    (tmp_path / "roller-vae-s0").mkdir()
+    rep.evaluate(Capture(), data, "roller", tmp_path / "roller-vae-s0", dict(rep.FULL), 1, "vae")
+    assert calls and all("--check" not in argv for _, argv in calls)
