@@ -69,12 +69,9 @@ def pairs_to_tensor(images: np.ndarray, drawn: np.ndarray) -> torch.Tensor:
     return x.permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
 
 
-def to_pairs(images: np.ndarray, predicted: np.ndarray, drawing, scale: int = 1) -> torch.Tensor:
-    """(B, 6, H', W') pairs of state images (B, H, W, 3) and the drawings of outcomes (B, S), H' = scale H."""
-    size = images.shape[1] * scale
-    if scale > 1:
-        images = np.repeat(np.repeat(images, scale, axis=1), scale, axis=2)
-    return pairs_to_tensor(images, drawing(predicted, size))
+def to_pairs(images: np.ndarray, predicted: np.ndarray, drawing) -> torch.Tensor:
+    """(B, 6, H, W) pairs of state images (B, H, W, 3) and the drawings of outcomes (B, S) at their size."""
+    return pairs_to_tensor(images, drawing(predicted, images.shape[1]))
 
 
 def symmetry(x: torch.Tensor, k: int) -> torch.Tensor:
@@ -91,7 +88,6 @@ class OutcomeCheck:
     ratio_scale: float  # n_u / n_l
     c: float  # the mean density ratio over the validation rows (1 / pi for a perfect classifier)
     validation_auc: float  # labelled validation rows against held-back unlabelled ones (a sanity figure)
-    scale: int = 1  # the pair is seen at `scale` times the image size (the image repeated, the outcome drawn there)
 
     @torch.no_grad()
     def probability(self, image: np.ndarray, predicted: np.ndarray) -> np.ndarray:
@@ -108,7 +104,7 @@ class OutcomeCheck:
         out = np.zeros(len(predicted))
         for i in range(0, len(predicted), CHUNK):
             p = np.where(ok[i:i + CHUNK, None], predicted[i:i + CHUNK], 0.0)
-            out[i:i + CHUNK] = ratios(self.net, to_pairs(images[i:i + CHUNK], p, self.drawing, self.scale),
+            out[i:i + CHUNK] = ratios(self.net, to_pairs(images[i:i + CHUNK], p, self.drawing),
                                       self.ratio_scale)
         return np.where(ok, out, 0.0)
 
@@ -184,12 +180,12 @@ def ratios(net: CheckNet, x: torch.Tensor, scale: float) -> np.ndarray:
 
 
 def fit_check(run, seed: int = 0, steps: int = STEPS, replays: int = REPLAYS, lr: float = LR,
-              width: int = WIDTH, scale: int = 1) -> OutcomeCheck:
+              width: int = WIDTH) -> OutcomeCheck:
     """The outcome check of a run's training file, through the run's F (its f_current as set)."""
     if run.drawing is None:
         raise NdivError("the outcome check draws F's outcomes on the task's drawing: set run.drawing "
                         "(ndiv_data.outcomes.drawing(run.data_path)) first")
     data = training_pairs(run, replays, np.random.default_rng(seed))
-    pairs = {k: to_pairs(im, p, run.drawing, scale) for k, (im, p) in data.items()}
+    pairs = {k: to_pairs(im, p, run.drawing) for k, (im, p) in data.items()}
     net, ratio_scale, c, score = fit_pairs(pairs, seed, steps, lr, width)
-    return OutcomeCheck(net, run.drawing, ratio_scale, c, score, scale)
+    return OutcomeCheck(net, run.drawing, ratio_scale, c, score)
