@@ -39,7 +39,7 @@ from ndiv_train.evaluation.scoring import score_actions  # noqa: E402
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 from ndiv_train.plan.propose import _standard, decode_candidates  # noqa: E402
 from ndiv_train.sample import load_run  # noqa: E402
-from ndiv_train.sample.outcome_check import auc, fit_check  # noqa: E402
+from ndiv_train.sample.outcome_check import auc, fit_check, likeliest  # noqa: E402
 
 FAR_DISC = np.array([1e3, 1e3, 0.0], np.float32)  # a keep-out disc no outcome comes near
 DIAGNOSTIC_POOL = 2  # candidates per kept sample for the diagnostic rows (rope keeps ~0.6 of them)
@@ -77,7 +77,7 @@ def limits_on_f(task, state, truth, actions: np.ndarray, predicted: np.ndarray) 
 
 def keep_top(index: np.ndarray, score: np.ndarray, n: int) -> np.ndarray:
     """The n candidates of `index` with the highest score, in the order drawn."""
-    return np.sort(index[np.argsort(-score[index], kind="stable")[:n]])
+    return index[likeliest(score[index], n)]
 
 
 def probe_run(run_dir: Path, truth, train, task, keeps, names, n: int, resim: int, f_current: str,

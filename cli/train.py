@@ -107,8 +107,8 @@ def evaluate_command(
             task = bar.add_task("evaluate", total=total)
             return lambda k: bar.advance(task, k)
 
-        data = Path(read_run_json(run_dir)["data"]) if f_current == "fitted" or check else None
-        drawing = _drawing(data, f_current == "fitted" or check)
+        drawn = f_current == "fitted" or check  # both draw on the task's drawing
+        drawing = _drawing(Path(read_run_json(run_dir)["data"]) if drawn else None, drawn)
         result = evaluate_run(run_dir, dense, out, sparse=sparse, n=n, progress_factory=factory, f_current=f_current,
                               drawing=drawing, check=check)
     print("\n".join(summary_lines(result)))

@@ -91,11 +91,10 @@ class CheckSampler(RunSampler):
         self.check = check
 
     def sample(self, state: StateTruth, n: int, rng: np.random.Generator) -> np.ndarray:
-        from ndiv_train.sample.outcome_check import KEEP
+        from ndiv_train.sample.outcome_check import KEEP, likeliest
 
         cand = super().sample(state, int(np.ceil(n / KEEP)), rng)
-        p = self.check.probability(state.image, self.predict(state, cand))
-        return cand[np.sort(np.argsort(-p, kind="stable")[:n])]
+        return cand[likeliest(self.check.probability(state.image, self.predict(state, cand)), n)]
 
 
 def open_run_samplers(run_dir, truth: Truth, drs: bool = True, f_current: str = "read", drawing=None,

@@ -109,6 +109,11 @@ class OutcomeCheck:
         return np.where(ok, out, 0.0)
 
 
+def likeliest(p: np.ndarray, n: int) -> np.ndarray:
+    """Indices of the n highest of p (ties: the first), in the order drawn."""
+    return np.sort(np.argsort(-np.asarray(p), kind="stable")[:n])
+
+
 def training_pairs(run, replays: int, rng) -> dict:
     """The labelled rows (train split, and the validation split held out) and the unlabelled ones: each
     state's images and F's outcomes. {split: (images (n, H, W, 3) uint8, predicted (n, S))}."""
