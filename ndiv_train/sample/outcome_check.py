@@ -116,7 +116,8 @@ def likeliest(p: np.ndarray, n: int) -> np.ndarray:
 
 def training_pairs(run, replays: int, rng) -> dict:
     """The labelled rows (train split, and the validation split held out) and the unlabelled ones: each
-    state's images and F's outcomes. {split: (images (n, H, W, 3) uint8, predicted (n, S))}."""
+    state's image, F's outcome, the state and the normalised action. {split: (images (n, H, W, 3) uint8,
+    predicted (n, S), states (n, S), actions (n, A))}."""
     with NdivDataset(run.data_path) as ds:
         index, states, images = ds.array("state_index"), ds.array("states/state"), ds.array("states/image")
         actions = ds.normalize_action(ds.array("action")).astype(np.float32)
@@ -124,7 +125,7 @@ def training_pairs(run, replays: int, rng) -> dict:
     if images.ndim != 4:
         raise NdivError(f"the outcome check reads state images: {run.data_path} has none")
     pooled = actions[train]
-    out: dict[str, list] = {"labelled": [[], []], "val": [[], []], "unlabelled": [[], []], "unlabelled_val": [[], []]}
+    out: dict[str, list] = {k: [] for k in ("labelled", "val", "unlabelled", "unlabelled_val")}
     for row in np.unique(index[train]):
         mine = {"labelled": train[index[train] == row], "val": val[index[val] == row]}
         n = len(mine["labelled"])
@@ -135,9 +136,9 @@ def training_pairs(run, replays: int, rng) -> dict:
             if len(a) == 0:
                 continue
             predicted = run.predict_next_state(states[row][None], images[row][None], a[None])[0]
-            out[name][0].append(np.repeat(images[row][None], len(a), 0))
-            out[name][1].append(predicted.astype(np.float64))
-    return {k: (np.concatenate(v[0]), np.concatenate(v[1])) for k, v in out.items() if v[0]}
+            out[name].append((np.repeat(images[row][None], len(a), 0), predicted.astype(np.float64),
+                              np.repeat(states[row][None], len(a), 0), a))
+    return {k: tuple(np.concatenate(part) for part in zip(*v)) for k, v in out.items() if v}
 
 
 def auc(positive: np.ndarray, negative: np.ndarray) -> float:
@@ -191,6 +192,6 @@ def fit_check(run, seed: int = 0, steps: int = STEPS, replays: int = REPLAYS, lr
         raise NdivError("the outcome check draws F's outcomes on the task's drawing: set run.drawing "
                         "(ndiv_data.outcomes.drawing(run.data_path)) first")
     data = training_pairs(run, replays, np.random.default_rng(seed))
-    pairs = {k: to_pairs(im, p, run.drawing) for k, (im, p) in data.items()}
+    pairs = {k: to_pairs(im, p, run.drawing) for k, (im, p, _, _) in data.items()}
     net, ratio_scale, c, score = fit_pairs(pairs, seed, steps, lr, width)
     return OutcomeCheck(net, run.drawing, ratio_scale, c, score)
