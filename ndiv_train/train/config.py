@@ -86,6 +86,7 @@ class TrainConfig:
     lr_d: float = 3e-4
     lr_f: float = 3e-4
     lr_decay: str = "none"  # none | linear: the lr of G, D and F falls linearly to 0 over stage 2
+    lr_decay_start: float = 0.0  # linear: the fraction of stage 2 the lr stays constant before it falls
     d_action_scale: float = 1.0  # D sees this times the action: spectral norm bounds D's slope in the action by it
     d_steps: int = 1  # discriminator updates per generator update (ndiv, gan, msgan)
     ema: float = 0.999  # > 0: sample from an exponential moving average of G's weights with this decay
@@ -148,10 +149,12 @@ class TrainConfig:
         return min(self.ema, (1 + k) / (10 + k))
 
     def lr_factor(self, step: int) -> float:
-        """Multiplier of lr_g, lr_d and lr_f at 0-based global `step` (1 during stage 1)."""
+        """Multiplier of lr_g, lr_d and lr_f at 0-based global `step`: 1 during stage 1 and the first
+        lr_decay_start of stage 2, then (linear) falling linearly to 0 at its end."""
         if self.lr_decay == "none" or step < self.stage1_steps or self.steps == 0:
             return 1.0
-        return 1.0 - (step - self.stage1_steps) / self.steps
+        done = (step - self.stage1_steps) / self.steps
+        return min(1.0, (1.0 - done) / (1.0 - self.lr_decay_start))
 
     def check(self) -> "TrainConfig":
         if self.method not in METHODS:
@@ -189,6 +192,8 @@ class TrainConfig:
             raise NdivError("real_rows = pooled pairs each state with other states' actions: it needs condition = none")
         if self.lr_decay not in LR_DECAYS:
             raise NdivError(f"unknown lr_decay {self.lr_decay!r} (choose one of {', '.join(LR_DECAYS)})")
+        if not 0 <= self.lr_decay_start < 1:
+            raise NdivError(f"lr_decay_start must lie in [0, 1), got {self.lr_decay_start}")
         if self.latent_codes and self.method == "vae":
             raise NdivError("latent_codes is for the GAN methods: the cVAE's posterior is a Gaussian (set latent_codes=0)")
         if self.sample_cond_noise and self.cond_noise == 0:
