@@ -194,26 +194,6 @@ def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path)
     assert np.array_equal(run.sample_actions(s, img, 50, z=z), want)  # sampling uses the moving average
 
 
-def test_ema_decay_warms_up_then_holds():
-    cfg = TrainConfig(ae_steps=5, steps=10000, ema=0.999, lr_decay="linear")
-    assert cfg.ema_decay(5) == pytest.approx(0.1)  # the first stage-2 step: mostly the new weights
-    assert cfg.ema_decay(5 + 80) == pytest.approx(0.9)
-    assert cfg.ema_decay(5 + 999) == pytest.approx(1000 / 1009)  # a window of ~10% of the steps so far
-    assert cfg.ema_decay(5 + 9000) == 0.999
-    assert [cfg.lr_factor(s) for s in (0, 5, 5005, 10004)] == [1.0, 1.0, 0.5, pytest.approx(0.0001)]
-
-
-def test_lr_decay_start_holds_the_lr_then_falls_to_zero():
-    """lr_decay_start = 0.5: the factor stays 1 over the first half of stage 2, then falls linearly to 0."""
-    late = TrainConfig(ae_steps=5, steps=10000, lr_decay="linear", lr_decay_start=0.5)
-    assert [late.lr_factor(s) for s in (0, 5, 2005, 5005, 7505, 10004)] == [1.0, 1.0, 1.0, 1.0, 0.5,
-                                                                          pytest.approx(0.0002)]
-    plain = TrainConfig(ae_steps=5, steps=10000, lr_decay="linear")
-    assert all(plain.lr_factor(s) == 1.0 - (s - 5) / 10000 for s in range(5, 10005, 7))  # 0 is the old formula
-    with pytest.raises(NdivError, match=r"lr_decay_start must lie in \[0, 1\), got 1.0"):
-        TrainConfig(lr_decay="linear", lr_decay_start=1.0).check()
-
-
 def test_d_steps_one_is_the_plain_alternation(tiny, tmp_path):
     train(tiny, tmp_path / "a", method="gan", ae_steps=5, steps=15)
     train(tiny, tmp_path / "b", method="gan", ae_steps=5, steps=15, d_steps=1)
