@@ -149,8 +149,8 @@ class TrainConfig:
         return min(self.ema, (1 + k) / (10 + k))
 
     def lr_factor(self, step: int) -> float:
-        """Multiplier of lr_g, lr_d and lr_f at 0-based global `step`: 1 during stage 1 and the first
-        lr_decay_start of stage 2, then (linear) falling linearly to 0 at its end."""
+        """Multiplier of lr_g, lr_d and lr_f at 0-based global `step`: 1 during stage 1; with lr_decay =
+        linear, 1 over the first lr_decay_start of stage 2, then falling linearly to 0 at its end."""
         if self.lr_decay == "none" or step < self.stage1_steps or self.steps == 0:
             return 1.0
         done = (step - self.stage1_steps) / self.steps
