@@ -5,6 +5,7 @@ F jointly, F on the same real rows the step drew. docs/training.md gives the rea
 """
 from __future__ import annotations
 
+import math
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
@@ -142,7 +143,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
                 if "gen_ema" in nets:
                     update_ema(nets["gen_ema"], nets["gen"], cfg.ema_decay(step))
             losses = {k: float(v) for k, v in out.items()}
-            finite = all(torch.isfinite(torch.tensor(v)) for v in losses.values())
+            finite = all(math.isfinite(v) for v in losses.values())
             if not ddp.all_ok(finite, ctx):
                 good = latest_checkpoint(plan.run_dir)
                 bad = ", ".join(f"{k}={v}" for k, v in losses.items()) or "on another rank"
