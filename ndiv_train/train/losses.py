@@ -45,8 +45,7 @@ def ndiv_loss(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Ten
 
 
 def _distances(x: torch.Tensor) -> torch.Tensor:
-    """pairwise_distance without autograd, one (..., N, N) pass per coordinate (no (N, N, d) tensor):
-    exact for close pairs, whose 1 / Da the gradient divides by."""
+    """pairwise_distance without autograd, one (..., N, N) pass per coordinate (no (N, N, d) tensor)."""
     squared = None
     for k in range(x.shape[-1]):
         diff = x[..., :, None, k] - x[..., None, :, k]
@@ -58,19 +57,15 @@ class _FusedNdiv(torch.autograd.Function):
     """ndiv_loss with its gradient written out. With c_ij = [alpha Dz_ij - Da_ij > 0] / rowsum_i(Da)
     (the row sum a constant, as in ndiv_loss), dL/dDa_ij = -c_ij / ((N^2 - N) B), and through
     Da_ij = |a_i - a_j|: dL/da_i = -(a_i sum_j w_ij - sum_j w_ij a_j) / ((N^2 - N) B) with
-    w_ij = (c_ij + c_ji) / Da_ij (0 where Da_ij = 0: identical samples get no gradient, as in ndiv_loss).
-    The latents' distances come from torch.cdist (a matrix product: no gradient flows through them, and
-    a rounding of ~1e-7 there moves a hinge only at its kink); the actions' are computed directly."""
+    w_ij = (c_ij + c_ji) / Da_ij (0 where Da_ij = 0: identical samples get no gradient, as in ndiv_loss)."""
 
     @staticmethod
     def forward(ctx, z, a, alpha):
         tiny = torch.finfo(a.dtype).tiny
-        dz = torch.cdist(z, z)
-        dz.diagonal(dim1=-2, dim2=-1).zero_()
-        dz.mul_(alpha / dz.sum(-1, keepdim=True).clamp_min(tiny))  # alpha Dz, row-normalised
+        dz = row_normalized(_distances(z))
         da = _distances(a)
         norm = da.sum(-1, keepdim=True).clamp_min(tiny)
-        hinge = dz.addcmul_(da, norm.reciprocal(), value=-1.0)  # alpha Dz - Da; 0 on the diagonal
+        hinge = dz.mul_(alpha).sub_(da / norm)  # alpha Dz - Da, row-normalised; 0 on the diagonal
         active = hinge > 0
         n = a.shape[-2]
         ctx.scale = 1.0 / ((n * n - n) * (a.numel() // (n * a.shape[-1])))
@@ -80,16 +75,18 @@ class _FusedNdiv(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_out):
         a, da, active, norm = ctx.saved_tensors
-        c = torch.div(active, norm)
-        w = (c + c.transpose(-1, -2)).div_(da).nan_to_num_(0.0, 0.0, 0.0)  # Da = 0: 0 / 0 or c / 0, set to 0
+        c = active / norm
+        w = c + c.transpose(-1, -2)
+        positive = da > 0
+        w = torch.where(positive, w / torch.where(positive, da, 1.0), 0.0)
         grad = a * w.sum(-1, keepdim=True) - w @ a
         return None, grad * (-grad_out * ctx.scale), None
 
 
 def ndiv_loss_fused(z: torch.Tensor, a: torch.Tensor, alpha: float = 0.8) -> torch.Tensor:
-    """ndiv_loss, its value and gradient, in about a sixth of the time at N = 512 (tests/test_losses.py
+    """ndiv_loss, its value and gradient, in about a quarter of the time at N = 512 (tests/test_losses.py
     checks both against ndiv_loss and the gradient against finite differences). Not bit-identical:
-    the distances and the gradient are summed in another order (relative differences ~1e-6)."""
+    the gradient is summed in another order (relative differences ~1e-6)."""
     _pair_count(z, a)
     return _FusedNdiv.apply(z.detach(), a, float(alpha))
 
