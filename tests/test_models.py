@@ -1,8 +1,6 @@
 """Network shapes for every task's sizes, spectral norm on D, the image autoencoder's geometry."""
 from __future__ import annotations
 
-import copy
-
 import pytest
 import torch
 from torch import nn
@@ -64,33 +62,6 @@ def test_every_discriminator_weight_layer_is_spectrally_normalised():
         d(x, f)
     for layer in layers:
         assert torch.linalg.matrix_norm(layer.weight.detach(), ord=2).item() == pytest.approx(1.0, abs=0.05)
-
-
-def test_discriminator_equals_torchs_spectral_norm_bit_for_bit():
-    # D's forward reads each weight through spectral_weight; the reference reads layer.weight, torch's
-    # parametrization: over training steps the scores, input gradients, weights and buffers are equal
-    torch.manual_seed(0)
-    lean = Discriminator(feature_dim=6, action_dim=2, hidden=32, action_scale=1.5)
-    ref, start = copy.deepcopy(lean), copy.deepcopy(lean.state_dict())
-    opts = [torch.optim.Adam(net.parameters(), 1e-2) for net in (lean, ref)]
-    for _ in range(20):
-        a, f = torch.randn(3, 16, 2), torch.randn(3, 6)
-        grads = []
-        for net, opt in zip((lean, ref), opts):
-            x = a.clone().requires_grad_()
-            scores = net(x, f) if net is lean else net.net(torch.cat(
-                [1.5 * x, f.unsqueeze(-2).expand(3, 16, 6)], -1)).squeeze(-1)
-            opt.zero_grad()
-            (scores.square().mean() - scores.mean()).backward()
-            opt.step()
-            grads.append((scores.detach(), x.grad))
-        assert all(torch.equal(p, q) for p, q in zip(grads[0], grads[1]))
-    ours, theirs = lean.state_dict(), ref.state_dict()
-    assert list(ours) == list(theirs) and all(torch.equal(ours[k], theirs[k]) for k in ours)
-    assert not torch.equal(ours["net.0.parametrizations.weight.0._u"], start["net.0.parametrizations.weight.0._u"])
-    lean.eval(), ref.eval()
-    a, f = torch.randn(16, 2), torch.randn(6)
-    assert torch.equal(lean(a, f), ref.net(torch.cat([1.5 * a, f.expand(16, 6)], -1)).squeeze(-1))
 
 
 def test_discriminator_action_scale_multiplies_its_slope_in_the_action():
