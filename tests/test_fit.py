@@ -194,6 +194,29 @@ def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path)
     assert np.array_equal(run.sample_actions(s, img, 50, z=z), want)  # sampling uses the moving average
 
 
+def test_samples_start_is_a_run_at_that_n_then_switches(tiny, tmp_path):
+    """Over its whole stage 2, samples_start = 4 trains the same nets, bit for bit, as N = 4 with ndiv_lambda
+    scaled by 4 / 8. Over its first half, the run equals that one up to the switch and leaves it after; resumed
+    from inside the stretch, it equals the uninterrupted run."""
+    every = dict(ae_steps=10, steps=40, checkpoint_every=10, keep_checkpoints=5)
+    train(tiny, tmp_path / "start", ndiv_lambda=10.0, samples_start=4, samples_start_until=1.0, **every)
+    train(tiny, tmp_path / "plain", ndiv_lambda=5.0, samples_per_state=4, **every)
+    train(tiny, tmp_path / "full", ndiv_lambda=10.0, samples_start=4, samples_start_until=0.5, **every)
+
+    def same(a, b):
+        return all(torch.equal(v, b[net][k]) for net in a for k, v in a[net].items())
+
+    ckpt = lambda run, i: load_checkpoint(list_checkpoints(tmp_path / run)[i])["models"]  # noqa: E731
+    assert same(ckpt("plain", -1), ckpt("start", -1))
+    assert same(ckpt("full", 2), ckpt("start", 2))  # step 30: the end of the first 20 stage-2 steps
+    assert not same(ckpt("full", -1), ckpt("start", -1))  # from step 30 on N = 8
+    shutil.copytree(tmp_path / "full", tmp_path / "part")
+    for path in list_checkpoints(tmp_path / "part")[2:]:  # as if killed at step 20, inside the N = 4 stretch
+        path.unlink()
+    fit(plan_run(None, tmp_path / "part", True, {}), progress=False)
+    assert same(ckpt("full", -1), ckpt("part", -1))
+
+
 def test_d_steps_one_is_the_plain_alternation(tiny, tmp_path):
     train(tiny, tmp_path / "a", method="gan", ae_steps=5, steps=15)
     train(tiny, tmp_path / "b", method="gan", ae_steps=5, steps=15, d_steps=1)

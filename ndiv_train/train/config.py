@@ -52,6 +52,10 @@ class TrainConfig:
     ae_batch: int = 32
     states_per_step: int = 8  # states drawn per step (fewer when the file has fewer)
     samples_per_state: int = 32  # N latents (and N real actions) per state and step
+    samples_start: int = 0  # > 0: N is this over the first samples_start_until of stage 2, then samples_per_state,
+    # with ndiv_lambda scaled by samples_start / samples_per_state meanwhile (the ndiv term's pull falls like 1/N):
+    # a cheaper step while the lr is high (docs/training.md); 0: N = samples_per_state throughout
+    samples_start_until: float = 0.0  # the fraction of stage 2 that draws samples_start
     f_samples_per_state: int = 32  # F's rows per state and step: the first of the step's N real rows (all when N is less)
     f_encoder: str = "shared"  # shared: F reads the autoencoder's feature, as G and D do; state: F has its own image
     # encoder, trained in stage 1 to regress the true state (conv runs only; models/autoencoder.py, docs/training.md)
@@ -156,6 +160,15 @@ class TrainConfig:
         done = (step - self.stage1_steps) / self.steps
         return min(1.0, (1.0 - done) / (1.0 - self.lr_decay_start))
 
+    def at_step(self, step: int) -> "TrainConfig":
+        """The config a stage-2 step at 0-based global `step` trains with: self, or, during the
+        samples_start stretch, self with N = samples_start and ndiv_lambda scaled to it (stateless, so a
+        resume continues the schedule)."""
+        if not self.samples_start or step - self.stage1_steps >= self.samples_start_until * self.steps:
+            return self
+        return dataclasses.replace(self, samples_per_state=self.samples_start, samples_start=0,
+                                   ndiv_lambda=self.ndiv_lambda * self.samples_start / self.samples_per_state)
+
     def check(self) -> "TrainConfig":
         if self.method not in METHODS:
             raise NdivError(f"unknown method {self.method!r} (choose one of {', '.join(METHODS)})")
@@ -212,8 +225,11 @@ class TrainConfig:
                      "ae_state_weight", "cond_noise", "f_encoder_steps", "f_feature_dim", "f_steps"):
             if getattr(self, name) < 0:
                 raise NdivError(f"config field {name} must be non-negative, got {getattr(self, name)}")
-        if self.samples_per_state < 2:
-            raise NdivError(f"samples_per_state must be at least 2 (the ndiv loss compares pairs), got {self.samples_per_state}")
+        for name in ("samples_per_state",) + (("samples_start",) if self.samples_start else ()):
+            if getattr(self, name) < 2:
+                raise NdivError(f"{name} must be at least 2 (the ndiv loss compares pairs), got {getattr(self, name)}")
+        if not 0 <= self.samples_start_until <= 1:
+            raise NdivError(f"samples_start_until must lie in [0, 1], got {self.samples_start_until}")
         if not (0 <= self.beta1 < 1 and 0 <= self.beta2 < 1):
             raise NdivError(f"Adam betas must lie in [0, 1), got beta1={self.beta1}, beta2={self.beta2}")
         if self.steps + self.ae_steps == 0:

@@ -132,13 +132,13 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
                     feats = cache_features(cfg, data, unwrap(nets["ae"]), unwrap(nets["f_enc"]) if "f_enc" in nets else None)
                     if cfg.f_readout == "encoder":
                         use_encoder_readout(nets)
-                stage = cfg.method
+                stage, now = cfg.method, cfg.at_step(step)  # now: N and ndiv_lambda of this step (samples_start)
                 set_lr(cfg, opts, cfg.lr_factor(step))
-                batches = draw_batches(cfg, data, feats, gen)
+                batches = draw_batches(now, data, feats, gen)
                 f_on = not cfg.f_steps or step < cfg.stage1_steps + cfg.f_steps  # F's own length (f_steps)
-                f_update = (side.submit(dynamics_step, cfg, data, feats, trained, opts, batches[-1].rows)
+                f_update = (side.submit(dynamics_step, now, data, feats, trained, opts, batches[-1].rows)
                             if f_on else None)
-                out = (vae_step if cfg.method == "vae" else gan_step)(cfg, trained, opts, batches)
+                out = (vae_step if cfg.method == "vae" else gan_step)(now, trained, opts, batches)
                 out |= f_update.result() if f_on else {}
                 if "gen_ema" in nets:
                     update_ema(nets["gen_ema"], nets["gen"], cfg.ema_decay(step))
