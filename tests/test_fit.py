@@ -170,12 +170,16 @@ def test_run_killed_mid_schedule_resumes_exactly(tiny, tmp_path):
 
 def test_resume_refuses_a_new_length_under_a_decaying_lr(tiny, tmp_path):
     """lr_decay=linear spans `steps`: a longer resume would bend the schedule mid-run, unlike a fresh run of that
-    length, so it is refused; the same length resumes (the test above), and so does a new length without decay."""
+    length, so it is refused; the same length resumes (the test above), and so does a new length without decay.
+    So is a samples_start stretch, which ends at a fraction of the steps."""
     train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=10, lr_decay="linear")
     with pytest.raises(NdivError, match=r"lr_decay=linear keeps its steps \(10\)"):
         plan_run(None, tmp_path / "r", True, {"steps": 20})
     train(tiny, tmp_path / "flat", method="ndiv", ae_steps=5, steps=10)
     assert plan_run(None, tmp_path / "flat", True, {"steps": 20}).cfg.steps == 20
+    train(tiny, tmp_path / "n", method="ndiv", ae_steps=5, steps=10, samples_start=4, samples_start_until=0.5)
+    with pytest.raises(NdivError, match=r"samples_start=4 keeps its steps \(10\)"):  # its switch is a fraction too
+        plan_run(None, tmp_path / "n", True, {"steps": 20})
 
 
 def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path):
