@@ -24,10 +24,10 @@ from ndiv_train.train.fit import fit
 from ndiv_train.train.runs import plan_run
 from tests.faults import assert_one_error_line, leftovers, reseal, run, snapshot, start, wait_for
 
-# lr_decay none: these tests resume the run to more steps, which the ball ndiv preset's decaying
-# schedule refuses (a resume may not bend it)
+# lr_decay none and no samples_start stretch: these tests resume the run to more steps, which the ball ndiv
+# preset's schedules refuse (a resume may not bend them)
 TINY = {"hidden": 16, "feature_dim": 4, "latent_dim": 2, "ae_batch": 4, "samples_per_state": 4, "log_every": 1,
-        "ae_steps": 2, "steps": 2, "lr_decay": "none"}
+        "ae_steps": 2, "steps": 2, "lr_decay": "none", "samples_start": 0}
 SETS = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
 
 
