@@ -18,13 +18,7 @@ from ndiv_train.train.fit import fit
 from ndiv_train.train.runlog import read_log
 from ndiv_train.train.runs import plan_run
 from ndiv_train.sample import load_run
-from tests.train_data import cluster_centres, write_tiny
-
-TINY = {"hidden": 32, "feature_dim": 8, "latent_dim": 2, "ae_batch": 8, "samples_per_state": 8, "log_every": 5}
-
-
-def train(data, out, **values):
-    return fit(plan_run(data, out, False, TINY | values), progress=False)
+from tests.train_data import TINY, cluster_centres, final_models, train, write_tiny
 
 
 def test_tiny_overfit_learns_both_clusters_of_each_state(tiny, tmp_path):
@@ -45,10 +39,6 @@ def test_tiny_overfit_learns_both_clusters_of_each_state(tiny, tmp_path):
     assert result.steps == 700
 
 
-def _final_models(run_dir):
-    return load_checkpoint(list_checkpoints(run_dir)[-1])["models"]
-
-
 @pytest.mark.parametrize("method,extra", [("ndiv", {}), ("vae", {}),
                                           ("ndiv", {"cond_noise": 1.0, "d_action_scale": 2.0})])
 def test_resumed_run_equals_uninterrupted(tiny, tmp_path, method, extra):
@@ -56,7 +46,7 @@ def test_resumed_run_equals_uninterrupted(tiny, tmp_path, method, extra):
     train(tiny, tmp_path / "full", steps=30, **cfg)
     train(tiny, tmp_path / "part", steps=10, **cfg)  # stops at step 20 ...
     fit(plan_run(None, tmp_path / "part", True, {"steps": 30}), progress=False)  # ... and goes on to 40
-    full, part = _final_models(tmp_path / "full"), _final_models(tmp_path / "part")
+    full, part = final_models(tmp_path / "full"), final_models(tmp_path / "part")
     for net in full:
         for name, value in full[net].items():
             assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"
@@ -152,80 +142,11 @@ def test_bad_input_is_one_line_and_exit_1(tiny, tmp_path, capsys):
         assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
 
 
-def test_run_killed_mid_schedule_resumes_exactly(tiny, tmp_path):
-    """With the lr schedule, G's moving average, several D steps, latent codes and instance noise: drop the last
-    checkpoint of a finished run (as if killed after step 20) and resume to the same weights."""
-    cfg = dict(method="ndiv", ae_steps=10, steps=20, checkpoint_every=10, ema=0.9, lr_decay="linear", d_steps=2,
-               latent_codes=3, real_noise=0.05)
-    train(tiny, tmp_path / "full", **cfg)
-    shutil.copytree(tmp_path / "full", tmp_path / "part")
-    list_checkpoints(tmp_path / "part")[-1].unlink()
-    fit(plan_run(None, tmp_path / "part", True, {}), progress=False)
-    full, part = _final_models(tmp_path / "full"), _final_models(tmp_path / "part")
-    assert set(full) == set(part) and "gen_ema" in full
-    for net in full:
-        for name, value in full[net].items():
-            assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"
-
-
-def test_resume_refuses_a_new_length_under_a_decaying_lr(tiny, tmp_path):
-    """lr_decay=linear spans `steps`: a longer resume would bend the schedule mid-run, unlike a fresh run of that
-    length, so it is refused; the same length resumes (the test above), and so does a new length without decay.
-    So is a samples_start stretch, which ends at a fraction of the steps."""
-    train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=10, lr_decay="linear")
-    with pytest.raises(NdivError, match=r"lr_decay=linear keeps its steps \(10\)"):
-        plan_run(None, tmp_path / "r", True, {"steps": 20})
-    train(tiny, tmp_path / "flat", method="ndiv", ae_steps=5, steps=10)
-    assert plan_run(None, tmp_path / "flat", True, {"steps": 20}).cfg.steps == 20
-    train(tiny, tmp_path / "n", method="ndiv", ae_steps=5, steps=10, samples_start=4, samples_start_until=0.5)
-    with pytest.raises(NdivError, match=r"samples_start=4 keeps its steps \(10\)"):  # its switch is a fraction too
-        plan_run(None, tmp_path / "n", True, {"steps": 20})
-
-
-def test_linear_lr_decay_reaches_zero_and_ema_lags_the_generator(tiny, tmp_path):
-    train(tiny, tmp_path / "r", method="ndiv", ae_steps=5, steps=20, lr_decay="linear", ema=0.9)
-    saved = load_checkpoint(list_checkpoints(tmp_path / "r")[-1])
-    last_lr = saved["optimizers"]["gen"]["param_groups"][0]["lr"]
-    assert last_lr == pytest.approx(TINY.get("lr_g", TrainConfig().lr_g) / 20)  # the lr of the 20th (last) stage-2 step
-    gen, ema = saved["models"]["gen"], saved["models"]["gen_ema"]
-    assert set(gen) == set(ema) and any(not torch.equal(gen[k], ema[k]) for k in gen)
-    run = load_run(tmp_path / "r")
-    s, img, _ = run.load_states(tiny)
-    z = run.draw_latents(len(s), 50, rng=0)
-    with torch.no_grad():
-        feature = run.features(s, img)
-        want = run.nets["gen_ema"](feature, torch.as_tensor(z)).clamp(-1, 1).numpy()
-    assert np.array_equal(run.sample_actions(s, img, 50, z=z), want)  # sampling uses the moving average
-
-
-def test_samples_start_is_a_run_at_that_n_then_switches(tiny, tmp_path):
-    """Over its whole stage 2, samples_start = 4 trains the same nets, bit for bit, as N = 4 with ndiv_lambda
-    scaled by 4 / 8. Over its first half, the run equals that one up to the switch and leaves it after; resumed
-    from inside the stretch, it equals the uninterrupted run."""
-    every = dict(ae_steps=10, steps=40, checkpoint_every=10, keep_checkpoints=5)
-    train(tiny, tmp_path / "start", ndiv_lambda=10.0, samples_start=4, samples_start_until=1.0, **every)
-    train(tiny, tmp_path / "plain", ndiv_lambda=5.0, samples_per_state=4, **every)
-    train(tiny, tmp_path / "full", ndiv_lambda=10.0, samples_start=4, samples_start_until=0.5, **every)
-
-    def same(a, b):
-        return all(torch.equal(v, b[net][k]) for net in a for k, v in a[net].items())
-
-    ckpt = lambda run, i: load_checkpoint(list_checkpoints(tmp_path / run)[i])["models"]  # noqa: E731
-    assert same(ckpt("plain", -1), ckpt("start", -1))
-    assert same(ckpt("full", 2), ckpt("start", 2))  # step 30: the end of the first 20 stage-2 steps
-    assert not same(ckpt("full", -1), ckpt("start", -1))  # from step 30 on N = 8
-    shutil.copytree(tmp_path / "full", tmp_path / "part")
-    for path in list_checkpoints(tmp_path / "part")[2:]:  # as if killed at step 20, inside the N = 4 stretch
-        path.unlink()
-    fit(plan_run(None, tmp_path / "part", True, {}), progress=False)
-    assert same(ckpt("full", -1), ckpt("part", -1))
-
-
 def test_d_steps_one_is_the_plain_alternation(tiny, tmp_path):
     train(tiny, tmp_path / "a", method="gan", ae_steps=5, steps=15)
     train(tiny, tmp_path / "b", method="gan", ae_steps=5, steps=15, d_steps=1)
     train(tiny, tmp_path / "c", method="gan", ae_steps=5, steps=15, d_steps=3)
-    a, b, c = (_final_models(tmp_path / k)["disc"] for k in "abc")
+    a, b, c = (final_models(tmp_path / k)["disc"] for k in "abc")
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert any(not torch.equal(a[k], c[k]) for k in a)
 
@@ -264,7 +185,7 @@ def test_real_noise_changes_what_the_cvae_and_the_gan_fit(tiny, tmp_path):
     for method in ("vae", "gan"):
         train(tiny, tmp_path / f"{method}0", method=method, ae_steps=5, steps=10)
         train(tiny, tmp_path / f"{method}1", method=method, ae_steps=5, steps=10, real_noise=0.05)
-        a, b = _final_models(tmp_path / f"{method}0")["gen"], _final_models(tmp_path / f"{method}1")["gen"]
+        a, b = final_models(tmp_path / f"{method}0")["gen"], final_models(tmp_path / f"{method}1")["gen"]
         assert any(not torch.equal(a[k], b[k]) for k in a), method
 
 
@@ -273,7 +194,7 @@ def test_fs_row_subset_leaves_g_and_d_bit_identical(tiny, tmp_path):
     runs = {}
     for f_rows in (8, 2):
         train(tiny, tmp_path / f"f{f_rows}", method="ndiv", ae_steps=10, steps=40, f_samples_per_state=f_rows)
-        runs[f_rows] = _final_models(tmp_path / f"f{f_rows}")
+        runs[f_rows] = final_models(tmp_path / f"f{f_rows}")
     for name in ("gen", "disc", "gen_ema", "ae"):
         for key, value in runs[8][name].items():
             assert torch.equal(value, runs[2][name][key]), f"{name}.{key}"
@@ -286,7 +207,7 @@ def test_f_steps_stops_f_and_leaves_g_and_d_bit_identical(tiny, tmp_path):
     train(tiny, tmp_path / "all", steps=40, **base)
     train(tiny, tmp_path / "stop", steps=40, f_steps=15, **base)
     train(tiny, tmp_path / "short", steps=15, **base)
-    every, stop, short = (_final_models(tmp_path / n) for n in ("all", "stop", "short"))
+    every, stop, short = (final_models(tmp_path / n) for n in ("all", "stop", "short"))
     for name in ("gen", "disc", "gen_ema", "ae"):
         for key, value in every[name].items():
             assert torch.equal(value, stop[name][key]), f"{name}.{key}"
@@ -335,7 +256,7 @@ def test_a_motion_trained_on_the_true_state_moves_with_a_given_chain(tmp_path):
     base = dict(method="ndiv", ae_steps=10, steps=20, dynamics="residual_chain")
     for name in ("read", "true"):
         train(data, tmp_path / name, f_motion_state=name, **base)
-    read, true = (_final_models(tmp_path / n) for n in ("read", "true"))
+    read, true = (final_models(tmp_path / n) for n in ("read", "true"))
     for name in ("gen", "disc", "gen_ema", "ae"):
         for key, value in read[name].items():
             assert torch.equal(value, true[name][key]), f"{name}.{key}"
@@ -373,7 +294,7 @@ def test_fs_own_encoder_leaves_the_autoencoder_g_and_d_bit_identical(tiny, tmp_p
     """f_encoder = state adds an encoder that only F reads: the autoencoder, G, D and the EMA are unchanged."""
     for name, extra in (("shared", {}), ("state", {"f_encoder": "state", "f_encoder_steps": 130, "dynamics": "residual"})):
         train(tiny, tmp_path / name, method="ndiv", ae_steps=90, steps=30, checkpoint_every=130 if extra else 90, **extra)
-    a, b = _final_models(tmp_path / "shared"), _final_models(tmp_path / "state")
+    a, b = final_models(tmp_path / "shared"), final_models(tmp_path / "state")
     for name in ("ae", "gen", "disc", "gen_ema"):
         for key, value in a[name].items():
             assert torch.equal(value, b[name][key]), f"{name}.{key}"
@@ -398,7 +319,7 @@ def test_a_run_resumed_inside_fs_encoder_steps_equals_uninterrupted(tiny, tmp_pa
         if int(load_checkpoint(path)["step"]) > 20:  # back to step 20: inside F's encoder's own steps
             path.unlink()
     fit(plan_run(None, tmp_path / "part", True, {}), progress=False)
-    full, part = _final_models(tmp_path / "full"), _final_models(tmp_path / "part")
+    full, part = final_models(tmp_path / "full"), final_models(tmp_path / "part")
     for net in full:
         for name, value in full[net].items():
             assert torch.equal(value, part[net][name]), f"{net}.{name} differs after resume"

@@ -11,6 +11,22 @@ import numpy as np
 
 from ndiv_data.io import schema
 from ndiv_data.io.writer import write_dataset
+from ndiv_train.train.checkpoint import list_checkpoints, load_checkpoint
+from ndiv_train.train.fit import fit
+from ndiv_train.train.runs import plan_run
+
+# the trainer's tests fit small nets on these files
+TINY = {"hidden": 32, "feature_dim": 8, "latent_dim": 2, "ae_batch": 8, "samples_per_state": 8, "log_every": 5}
+
+
+def train(data, out, **values):
+    """A fit of the TINY nets (and `values` over them) on `data`, into `out`."""
+    return fit(plan_run(data, out, False, TINY | values), progress=False)
+
+
+def final_models(run_dir) -> dict:
+    """The networks' tensors of a run's last checkpoint."""
+    return load_checkpoint(list_checkpoints(run_dir)[-1])["models"]
 
 
 def cluster_centres(num_states: int, action_dim: int) -> np.ndarray:
