@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -162,10 +163,16 @@ class TrainConfig:
 
     def at_step(self, step: int) -> "TrainConfig":
         """The config a stage-2 step at 0-based global `step` trains with: self, or, during the
-        samples_start stretch, self with N = samples_start and ndiv_lambda scaled to it (stateless, so a
-        resume continues the schedule)."""
+        samples_start stretch, self with N = samples_start and ndiv_lambda scaled to it (a function of the
+        step, so a resume continues the schedule)."""
         if not self.samples_start or step - self.stage1_steps >= self.samples_start_until * self.steps:
             return self
+        return self._stretch
+
+    @functools.cached_property
+    def _stretch(self) -> "TrainConfig":
+        """The samples_start stretch's config, built once (configs are not changed in place: overrides
+        make new ones), not on every step of the loop."""
         return dataclasses.replace(self, samples_per_state=self.samples_start, samples_start=0,
                                    ndiv_lambda=self.ndiv_lambda * self.samples_start / self.samples_per_state)
 
