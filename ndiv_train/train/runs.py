@@ -93,10 +93,11 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
         frozen = [k for k in changed if k not in RESUMABLE]
         if frozen:
             raise NdivError(f"a resumed run keeps its config: {', '.join(frozen)} cannot change (start a new run instead)")
-        spans = [f"lr_decay={saved.lr_decay}"] * (saved.lr_decay != "none") + [
-            f"samples_start={saved.samples_start}"] * (saved.samples_start > 0 and 0 < saved.samples_start_until < 1)
-        if "steps" in changed and spans:  # a schedule over a fraction of the steps: a new length bends it
-            raise NdivError(f"a resumed run with {spans[0]} keeps its steps ({saved.steps}): "
+        stretch = saved.samples_start > 0 and 0 < saved.samples_start_until < 1  # its switch is a fraction of the steps
+        schedule = (f"lr_decay={saved.lr_decay}" if saved.lr_decay != "none"
+                    else f"samples_start={saved.samples_start}" if stretch else None)
+        if "steps" in changed and schedule:  # a schedule over a fraction of the steps: a new length bends it
+            raise NdivError(f"a resumed run with {schedule} keeps its steps ({saved.steps}): "
                             "its schedule spans them (start a new run instead)")
         cfg = apply_overrides(saved, values, source).check()
         data_path = Path(data) if data else Path(read_run_json(out)["data"])
