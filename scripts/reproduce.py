@@ -7,7 +7,9 @@ Multi-state tasks (rope, roller) get 10 held-out states (`--test-states 10`, `--
 samples per state and row), 20,000 image-only states for the encoders (`--image-states 20000`), and
 dense_seen.h5 (`--seen-states 4`, the first four training states); every run of them is evaluated
 on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.md section 7;
-re-simulated as the held-out one is), which the report shows as separate tables.
+re-simulated as the held-out one is), which the report shows as separate tables. `--states M` spreads the
+600 pushes over M training states instead of the task's 32 (benchmarks/curve_training_states.py runs one
+reproduction per M); below 2 pushes a state there are no seen-states references, so no dense_seen.h5.
 
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
 report, scripts/resimulate.py, scripts/evaluate_planning.py: the proposals of each task's runs for goals,
@@ -28,6 +30,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ndiv_train.evaluation.references import MIN_STATE_ACTIONS
 from ndiv_train.train.presets import preset_path
 
 HERE = Path(__file__).resolve().parent
@@ -59,6 +62,7 @@ F_CURRENT = {"rope": "fitted"}
 # (`train` 0.0529), outcome validity 0.742 -> 0.78; ~1.5 minutes a run (docs/results.md).
 CHECK_TASKS = ("roller",)
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
+PUSHES = 600  # sparse samples of every task, as in the seed
 # Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at
 # 8,000 dense rows each (the same 40,000 samples per row as 4 x 10,000), and 20,000 states rendered without
 # pushes, from which the autoencoder and F's own encoder learn to read a state (docs/results.md, "Image-only
@@ -121,11 +125,15 @@ def generate(log: Log, out: Path, task: str, cfg: dict) -> Path:
     folder = out / "data" / task
     multi = multi_state(task)
     dense_n = cfg["dense_n"] if not multi or cfg.get("dense_n_set") else MULTI["dense_n"]
-    extra = ["--seen-states", str(SEEN_STATES), "--test-states", str(MULTI["test_states"]),
-             "--image-states", str(MULTI["image_states"])] if multi else []
-    wanted = ["dense.h5"] + (["dense_seen.h5"] if multi else [])
+    # The seen-states references are each state's own training actions: with --states near 600 a state has
+    # fewer than the evaluation needs (MIN_STATE_ACTIONS), so such data has no dense_seen.h5.
+    seen = multi and (not cfg.get("states") or PUSHES // cfg["states"] >= MIN_STATE_ACTIONS)
+    extra = ["--test-states", str(MULTI["test_states"]), "--image-states", str(MULTI["image_states"])] if multi else []
+    extra += ["--states", str(cfg["states"])] if multi and cfg.get("states") else []  # else the task's (32)
+    extra += ["--seen-states", str(SEEN_STATES)] if seen else []
+    wanted = ["dense.h5"] + (["dense_seen.h5"] if seen else [])
     if not all((folder / name).exists() for name in wanted):
-        log.run(f"generate {task}", [tool("ndiv-data"), "generate", task, "--n", "600", "--dense-n",
+        log.run(f"generate {task}", [tool("ndiv-data"), "generate", task, "--n", str(PUSHES), "--dense-n",
                                      str(dense_n), *extra, "--out", str(folder)])
     return folder
 
@@ -220,12 +228,16 @@ def main(argv=None) -> int:
     parser.add_argument("--dense-n", type=int, help="dense rows per held-out state (half truth, half oracle); "
                                                     "default 20,000 on ball, 8,000 on rope and roller")
     parser.add_argument("--n-eval", type=int, help="samples per state and row (at most dense-n / 2)")
+    parser.add_argument("--states", type=int, help="training states of rope and roller, the same 600 pushes "
+                                                   "spread over them (default: the task's, 32)")
     parser.add_argument("--planning", action=argparse.BooleanOptionalAction, default=None,
                         help="the planning evaluation of every task (default: on, off with --quick)")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="fits in parallel")
     args = parser.parse_args(argv)
+    if args.states is not None and args.states < 1:
+        sys.exit(f"reproduce: error: --states takes a positive count, got {args.states}")
     cfg = dict(QUICK if args.quick else FULL, dense_n_set=args.dense_n is not None)
-    for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval", "planning"):
+    for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval", "states", "planning"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
     out = args.out or Path("runs") / ("reproduce-quick" if args.quick else "reproduce")  # runs/ is git-ignored
