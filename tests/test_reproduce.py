@@ -4,7 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tests.script_module import load_script
+from tests.script_module import SCRIPTS, load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,6 +72,13 @@ def test_multi_state_tasks_get_ten_held_out_states_and_image_only_states(tmp_pat
     assert [option("generate rope", o) for o in ("--dense-n", "--test-states", "--image-states", "--seen-states")] == \
         ["8000", "10", "20000", "4"]
     assert option("generate roller", "--dense-n") == "600"  # --dense-n on the command line applies to every task
+    assert option("generate rope", "--states") is None  # the task's own count
+    rep.generate(Capture(), tmp_path / "m600", "roller", dict(rep.FULL, states=600))
+    rep.generate(Capture(), tmp_path / "m600", "ball", dict(rep.FULL, states=600))
+    assert option("generate roller", "--states") == "600" and option("generate ball", "--states") is None
+    assert option("generate roller", "--seen-states") is None  # one push a state: no seen-states references
+    rep.generate(Capture(), tmp_path / "m128", "roller", dict(rep.FULL, states=128))
+    assert (option("generate roller", "--states"), option("generate roller", "--seen-states")) == ("128", "4")
 
 
 def test_the_full_run_adds_ndiv_codes_on_ball_only_and_methods_names_every_row(tmp_path):
@@ -141,3 +148,23 @@ def test_ndivs_roller_evaluation_asks_for_the_check_row_and_is_redone_without_it
     (tmp_path / "roller-vae-s0").mkdir()
     rep.evaluate(Capture(), data, "roller", tmp_path / "roller-vae-s0", dict(rep.FULL), 1, "vae")
     assert calls and all("--check" not in argv for _, argv in calls)
+
+
+def test_the_training_states_curve_prints_each_ms_learned_rows_their_check_rows_and_train(tmp_path, capsys):
+    curve = load_script("curve_training_states", SCRIPTS.parent / "benchmarks")
+    cell = lambda v: {"mean": v, "std": 0.0, "count": 2}
+    for m, jsd in ((32, 0.09), (600, 0.08)):
+        rows = {"ndiv": {"jsd": cell(jsd), "outcome_validity": cell(0.7)}, "ndiv+check": {"jsd": cell(jsd - 0.01)},
+                "ndiv+drs": {"jsd": cell(0.5)}, "vae": {"jsd": cell(0.2)}, "oracle": {"jsd": cell(0.02)},
+                "train": {"jsd": cell(0.113)}}
+        (tmp_path / f"m{m}" / "report").mkdir(parents=True)
+        (tmp_path / f"m{m}" / "report" / "table1.json").write_text(json.dumps({"table": {"roller": rows}}))
+    curve.main(["--task", "roller", "--states", "32,600", "--methods", "ndiv", "--out", str(tmp_path), "--table-only"])
+    printed = capsys.readouterr().out.strip().splitlines()
+    lines, last = printed[2:-1], json.loads(printed[-1])
+    assert last["curve"]["600"]["ndiv+check"] == {"seeds": 2, "jsd": 0.07}
+    assert set(last["curve"]["32"]) == {"ndiv", "ndiv+check", "train"}
+    assert [line.split(" | ")[:4] for line in lines] == [
+        ["| 32", "ndiv", "2", "0.09"], ["| 32", "ndiv+check", "2", "0.08"], ["| 32", "train", "2", "0.113"],
+        ["| 600", "ndiv", "2", "0.08"], ["| 600", "ndiv+check", "2", "0.07"], ["| 600", "train", "2", "0.113"]]
+    assert lines[0].split(" | ")[7] == "0.7" and lines[1].split(" | ")[7] == "–"  # a metric the row lacks
