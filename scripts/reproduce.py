@@ -79,8 +79,16 @@ def tool(name: str) -> str:
     return found
 
 
+class Stopped(Exception):
+    """A step not run, or cut short, because another step failed first."""
+
+
 class Log:
-    """Runs commands, records each one's command line, wall time and exit code in reproduce.json."""
+    """Runs commands, records each one's command line, wall time and exit code in reproduce.json.
+
+    Steps run in threads (`--jobs`). The first one that fails prints its error at once, stops the steps
+    running beside it (a fit resumes from its last checkpoint on the next run) and keeps new ones from
+    starting; main() then exits with that error."""
 
     def __init__(self, out: Path, settings: dict):
         self.path = out / "reproduce.json"
@@ -88,19 +96,33 @@ class Log:
                        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                                    "python": platform.python_version()}, "steps": []}
         self.lock = threading.Lock()  # fits run in threads and log concurrently
+        self.children: set[subprocess.Popen] = set()
+        self.failed: str | None = None  # the first failure's error line and output tail
 
     def run(self, label: str, argv: list[str], env=None) -> None:
         start = time.perf_counter()
-        print(f"[{time.strftime('%H:%M:%S')}] {label}: {' '.join(argv)}", flush=True)
-        done = subprocess.run(argv, env=env, capture_output=True, text=True)
+        with self.lock:
+            if self.failed:
+                raise Stopped(label)
+            print(f"[{time.strftime('%H:%M:%S')}] {label}: {' '.join(argv)}", flush=True)
+            child = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            self.children.add(child)
+        out, err = child.communicate()
         seconds = round(time.perf_counter() - start, 1)
         with self.lock:
-            self.record["steps"].append({"label": label, "argv": argv, "seconds": seconds, "rc": done.returncode})
+            self.children.discard(child)
+            if self.failed:  # stopped by another step's failure: not this step's error
+                raise Stopped(label)
+            self.record["steps"].append({"label": label, "argv": argv, "seconds": seconds, "rc": child.returncode})
             self.save()
-        if done.returncode != 0:
-            tail = "\n".join((done.stderr or done.stdout).strip().splitlines()[-5:])
-            raise SystemExit(f"reproduce: error: {label} failed (exit {done.returncode}):\n{tail}")
-        print(f"    done in {seconds} s", flush=True)
+            if child.returncode != 0:
+                tail = (err or out).strip().splitlines()[-5:]
+                print("\n".join(f"    {line}" for line in tail), file=sys.stderr, flush=True)
+                self.failed = f"reproduce: error: {label} failed (exit {child.returncode})"
+                for other in self.children:
+                    other.terminate()
+                raise Stopped(label)
+        print(f"[{time.strftime('%H:%M:%S')}] {label}: done in {seconds} s", flush=True)
 
     def save(self) -> None:
         self.path.write_text(json.dumps(self.record, indent=1))
@@ -216,6 +238,32 @@ def planned_runs(out: Path, tasks: list[str], methods: list[str], seeds: list[in
     return [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in rows[task] for s in seeds]
 
 
+def run_all(args, cfg: dict, log: Log, out: Path, tasks: list[str], methods: list[str], seeds: list[int]) -> None:
+    """Generate, fit and evaluate every run (`--jobs` at a time), each task's planning, then the report."""
+    folders = {task: generate(log, out, task, cfg) for task in tasks}
+    runs = planned_runs(out, tasks, methods, seeds, {} if args.methods else cfg.get("extra_rows", {}))
+    threads = max(1, (os.cpu_count() or 1) // args.jobs)
+    left = {task: sum(r[0] == task for r in runs) for task in tasks}
+    plans: dict = {}
+    lock = threading.Lock()
+
+    def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
+        fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)
+        evaluate(log, folders[r[0]], r[0], r[1], cfg, threads, r[2])
+        with lock:
+            left[r[0]] -= 1
+            last = left[r[0]] == 0
+        if last and cfg["planning"]:  # the task's last run: its planning evaluation, beside the next task's fits
+            plans[r[0]] = planning(log, out, folders[r[0]], [q for q in runs if q[0] == r[0]], threads)
+
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        list(pool.map(fit_and_evaluate, runs))
+    seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
+    planning_files = [p for task in tasks for p in plans.get(task, [])]
+    log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report"),
+                       *[a for p in planning_files for a in ("--planning", str(p))]])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the few-minute variant (ball, 5,700-step fits, 1 seed)")
@@ -247,28 +295,11 @@ def main(argv=None) -> int:
     check_tasks(tasks)
     log = Log(out, {**cfg, "quick": args.quick, "jobs": args.jobs})
     start = time.perf_counter()
-    folders = {task: generate(log, out, task, cfg) for task in tasks}
-    runs = planned_runs(out, tasks, methods, seeds, {} if args.methods else cfg.get("extra_rows", {}))
-    threads = max(1, (os.cpu_count() or 1) // args.jobs)
-    left = {task: sum(r[0] == task for r in runs) for task in tasks}
-    plans: dict = {}
-    lock = threading.Lock()
-
-    def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
-        fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)
-        evaluate(log, folders[r[0]], r[0], r[1], cfg, threads, r[2])
-        with lock:
-            left[r[0]] -= 1
-            last = left[r[0]] == 0
-        if last and cfg["planning"]:  # the task's last run: its planning evaluation, beside the next task's fits
-            plans[r[0]] = planning(log, out, folders[r[0]], [q for q in runs if q[0] == r[0]], threads)
-
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        list(pool.map(fit_and_evaluate, runs))
-    seen = [str(r[1] / "eval_seen.json") for r in runs if (r[1] / "eval_seen.json").exists()]
-    planning_files = [p for task in tasks for p in plans.get(task, [])]
-    log.run("report", [tool("ndiv-train"), "report", *[str(r[1]) for r in runs], *seen, "--out", str(out / "report"),
-                       *[a for p in planning_files for a in ("--planning", str(p))]])
+    try:
+        run_all(args, cfg, log, out, tasks, methods, seeds)
+    except Stopped:
+        sys.exit(f"{log.failed}; the steps beside it were stopped: the same command resumes (finished steps are "
+                 f"skipped, a fit goes on from its last checkpoint)")
     log.record["total_seconds"] = round(time.perf_counter() - start, 1)
     log.save()
     print(f"reproduction finished in {log.record['total_seconds']} s: {out / 'report' / 'table1.md'}")

@@ -168,3 +168,46 @@ def test_the_training_states_curve_prints_each_ms_learned_rows_their_check_rows_
         ["| 32", "ndiv", "2", "0.09"], ["| 32", "ndiv+check", "2", "0.08"], ["| 32", "train", "2", "0.113"],
         ["| 600", "ndiv", "2", "0.08"], ["| 600", "ndiv+check", "2", "0.07"], ["| 600", "train", "2", "0.113"]]
     assert lines[0].split(" | ")[7] == "0.7" and lines[1].split(" | ")[7] == "–"  # a metric the row lacks
+
+
+def test_a_failed_step_stops_the_steps_beside_it_at_once(tmp_path, capsys):
+    import threading
+    import time
+
+    rep = load_script("reproduce")
+    log = rep.Log(tmp_path, {})
+    raised = {}
+
+    def step(label, code):
+        try:
+            log.run(label, [sys.executable, "-c", code])
+        except rep.Stopped:
+            raised[label] = time.perf_counter()
+
+    t0 = time.perf_counter()
+    long = threading.Thread(target=step, args=("fit long", "import time; time.sleep(60)"))
+    long.start()
+    time.sleep(0.5)
+    step("evaluate broken", "import sys; print('bad input', file=sys.stderr); sys.exit(3)")
+    long.join(timeout=30)
+    assert not long.is_alive() and raised["fit long"] - t0 < 30  # stopped, not waited for
+    assert log.failed == "reproduce: error: evaluate broken failed (exit 3)"
+    assert "bad input" in capsys.readouterr().err  # the failing step's own words come out at once
+    step("report", "print('never')")  # nothing starts after a failure
+    assert "report" in raised
+    recorded = json.loads((tmp_path / "reproduce.json").read_text())["steps"]
+    assert [(s["label"], s["rc"]) for s in recorded] == [("evaluate broken", 3)]  # the stopped step is not a failure
+
+
+def test_reproduce_exits_with_one_error_line_when_a_step_fails(tmp_path):
+    data = tmp_path / "runs" / "ball-ndiv-s0"
+    data.mkdir(parents=True)
+    (data / "config.json").write_text("{not json")  # a run folder the fit cannot resume
+    argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--quick", "--out", str(tmp_path),
+            "--methods", "ndiv", "--seeds", "0", "--steps", "3", "--ae-steps", "2", "--dense-n", "200",
+            "--n-eval", "100", "--jobs", "1"]
+    done = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode != 0
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("reproduce: error: fit ball-ndiv-s0 failed") and "resumes" in last, done.stderr
+    assert "Traceback" not in done.stderr
