@@ -27,6 +27,8 @@ def fit_command(
     steps: Optional[int] = typer.Option(None, help="Stage-2 steps (generative model and dynamics)."),
     ae_steps: Optional[int] = typer.Option(None, help="Stage-1 steps (state autoencoder)."),
     device: Optional[str] = typer.Option(None, help="cpu or cuda."),
+    f_from: Optional[Path] = typer.Option(None, "--f-from", help="A finished run of the same data and seed whose "
+                                          "forward model F this run takes instead of training one (f_from)."),
     set_: List[str] = typer.Option([], "--set", help="Any config field, NAME=VALUE (repeatable)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last checkpoint."),
     nproc: int = typer.Option(1, help="Local DDP processes (gloo on cpu, nccl on cuda)."),
@@ -42,7 +44,8 @@ def fit_command(
     from ndiv_train.train.runs import image_states_note, plan_run, preset_line
 
     values = load_config_file(config) if config else {}
-    options = {"method": method, "seed": seed, "steps": steps, "ae_steps": ae_steps, "device": device}
+    options = {"method": method, "seed": seed, "steps": steps, "ae_steps": ae_steps, "device": device,
+               "f_from": str(f_from.resolve()) if f_from else None}
     values |= {k: v for k, v in options.items() if v is not None} | parse_assignments(set_)
     plan = plan_run(data, out, resume, values, source=str(config) if config else "options", preset=preset)
     talk = os.environ.get("RANK", "0") == "0"  # under torchrun only rank 0 speaks

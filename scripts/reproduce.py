@@ -166,7 +166,8 @@ def threads_env(threads: int) -> dict:
                 OPENBLAS_NUM_THREADS=str(threads))
 
 
-def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: dict, threads: int) -> None:
+def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: dict, threads: int,
+        f_from: Path | None = None) -> None:
     method, overrides = VARIANTS.get(row, (row, []))
     preset = (f"{task}/{row}" if preset_path(task, row) else None) if cfg["presets"] else "none"
     resume = (run / "config.json").exists()  # finishes an interrupted run; a finished one returns at once
@@ -176,9 +177,45 @@ def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: di
     argv += ["--config", str(quick)] if cfg["quick_configs"] and quick.exists() else []
     argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # an option overrides the preset's value
     argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
-    if resume:  # keeping the preset it started from
+    if resume:  # keeping the preset it started from (and the F it took)
         argv.append("--resume")
+    elif f_from is not None:
+        argv += ["--f-from", str(f_from)]
     log.run(f"fit {run.name}", argv, threads_env(threads))
+
+
+def row_config(task: str, row: str, cfg: dict):
+    """The TrainConfig a row's fit starts from here: its preset (or the defaults), the quick file over it,
+    the row's overrides and the run's --steps / --ae-steps."""
+    from ndiv_train.train.config import TrainConfig, apply_overrides, load_config_file, parse_assignments
+
+    method, overrides = VARIANTS.get(row, (row, []))
+    path = preset_path(task, row) if cfg["presets"] else None
+    values = load_config_file(path) if path else {}
+    quick = HERE / "quick" / f"{task}-{row}.toml"
+    if cfg["quick_configs"] and quick.exists():
+        values |= load_config_file(quick)
+    values |= {"method": method} | parse_assignments(overrides[1::2])
+    values |= {k: cfg[k] for k in ("steps", "ae_steps") if cfg[k]}
+    return apply_overrides(TrainConfig(), values, row)
+
+
+def f_donors(runs: list[tuple], cfg: dict) -> dict:
+    """{run folder: the ndiv run of its task and seed whose F its fit takes (`--f-from`)}: every other row
+    whose F (train/f_from.py, F_FIELDS) is the ndiv row's, where that F has its own encoder. F does not
+    depend on the generative model, so it is trained once per task and seed (on rope more than half of a
+    fit's time; docs/results.md, "The run")."""
+    from ndiv_train.train.f_from import F_FIELDS
+
+    donors = {}
+    for task, run, row, seed in runs:
+        donor = next((q[1] for q in runs if q[0] == task and q[2] == "ndiv" and q[3] == seed), None)
+        if donor is None or row == "ndiv":
+            continue
+        mine, theirs = row_config(task, row, cfg), row_config(task, "ndiv", cfg)
+        if theirs.f_encoder == "state" and all(getattr(mine, k) == getattr(theirs, k) for k in F_FIELDS):
+            donors[run] = donor
+    return donors
 
 
 def current_of(task: str) -> str:
@@ -233,8 +270,10 @@ def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: i
 
 
 def planned_runs(out: Path, tasks: list[str], methods: list[str], seeds: list[int], extra: dict) -> list[tuple]:
-    """(task, run folder, row, seed) of every fit: each task's methods, then its extra rows."""
+    """(task, run folder, row, seed) of every fit: each task's ndiv runs first (the other rows of a seed may
+    take their F from its ndiv run: f_donors), then its other methods, then its extra rows."""
     rows = {task: methods + (extra[task].split(",") if task in extra else []) for task in tasks}
+    rows = {task: sorted(names, key=lambda m: m != "ndiv") for task, names in rows.items()}  # a stable sort
     return [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in rows[task] for s in seeds]
 
 
@@ -246,9 +285,17 @@ def run_all(args, cfg: dict, log: Log, out: Path, tasks: list[str], methods: lis
     left = {task: sum(r[0] == task for r in runs) for task in tasks}
     plans: dict = {}
     lock = threading.Lock()
+    donors = f_donors(runs, cfg)
+    fitted = {r[1]: threading.Event() for r in runs}  # set when a run's fit has ended (or failed)
 
     def fit_and_evaluate(r) -> None:  # a run is evaluated as soon as it is trained, beside the longer fits
-        fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads)
+        donor = donors.get(r[1])
+        if donor is not None:  # its ndiv run comes earlier in `runs`, so it is running or done: no deadlock
+            fitted[donor].wait()
+        try:
+            fit(log, folders[r[0]], r[0], r[1], r[2], r[3], cfg, threads, donor)
+        finally:
+            fitted[r[1]].set()
         evaluate(log, folders[r[0]], r[0], r[1], cfg, threads, r[2])
         with lock:
             left[r[0]] -= 1

@@ -336,3 +336,48 @@ def test_a_state_blind_run_samples_the_same_actions_for_every_state(tiny, tmp_pa
         a = run.sample_actions(s, img, 50, z=z)
         assert np.array_equal(a[0], a[1]) == same  # the blind G ignores the state; the conditional one does not
         assert not np.array_equal(run.features(s, img)[0], run.features(s, img)[1])  # F still sees it
+
+
+F_OWN = dict(ae_steps=10, f_encoder="state", f_encoder_steps=30, dynamics="residual", steps=20, checkpoint_every=10)
+
+
+@pytest.mark.parametrize("method", ["vae", "gan"])
+def test_a_run_taking_f_from_another_has_its_f_and_its_own_generative_model(tiny, tmp_path, method):
+    """f_from: the baseline's autoencoder, G, D (or posterior) and EMA are those it trains alone, tensor for tensor;
+    its F and F's encoder are the source's; its stage 1 trains no F encoder and stage 2 updates no F."""
+    train(tiny, tmp_path / "ndiv", method="ndiv", **F_OWN)
+    train(tiny, tmp_path / "alone", method=method, **F_OWN)
+    train(tiny, tmp_path / "taking", method=method, f_from=str(tmp_path / "ndiv"), **F_OWN)
+    source, alone, taking = (final_models(tmp_path / n) for n in ("ndiv", "alone", "taking"))
+    for name in alone:
+        if name in ("dyn", "f_enc"):
+            for key, value in source[name].items():
+                assert torch.equal(value, taking[name][key]), f"{name}.{key}"
+            if name == "dyn" and method == "vae":  # the cVAE's own F learns from other batches than ndiv's
+                assert any(not torch.equal(v, taking[name][k]) for k, v in alone[name].items())
+        else:
+            for key, value in alone[name].items():
+                assert torch.equal(value, taking[name][key]), f"{name}.{key}"
+    log = read_log(tmp_path / "taking" / "metrics.csv")
+    assert not any(r["f_enc"] or r["f"] for r in log) and int(log[-1]["step"]) == 50  # no F work, the same steps
+    run = load_run(tmp_path / "taking")
+    s, img, _ = run.load_states(tiny)
+    assert np.isfinite(run.predict_next_state(s, img, run.sample_actions(s, img, 4, rng=0))).all()
+
+
+def test_f_from_refuses_a_source_with_another_f_or_unfinished_in_one_line(tiny, tmp_path):
+    train(tiny, tmp_path / "ndiv", method="ndiv", **F_OWN)
+    source = str(tmp_path / "ndiv")
+    with pytest.raises(NdivError, match=r"has another F: seed \(0 there, 1 here\)"):
+        train(tiny, tmp_path / "x", method="vae", f_from=source, **(F_OWN | {"seed": 1}))
+    with pytest.raises(NdivError, match="has another F: f_encoder_steps"):
+        train(tiny, tmp_path / "x", method="vae", f_from=source, **(F_OWN | {"f_encoder_steps": 40}))
+    with pytest.raises(NdivError, match="needs f_encoder = state"):
+        train(tiny, tmp_path / "x", method="vae", f_from=source, **(F_OWN | {"f_encoder": "shared"}))
+    with pytest.raises(NdivError, match="is not a training run"):
+        train(tiny, tmp_path / "x", method="vae", f_from=str(tmp_path), **F_OWN)
+    for path in list_checkpoints(tmp_path / "ndiv")[1:]:
+        path.unlink()
+    with pytest.raises(NdivError, match=r"is not finished \(step 30 of 50\)"):
+        train(tiny, tmp_path / "x", method="vae", f_from=source, **F_OWN)
+    assert not (tmp_path / "x").exists()  # refused before the run folder was made

@@ -84,9 +84,9 @@ def test_multi_state_tasks_get_ten_held_out_states_and_image_only_states(tmp_pat
 def test_the_full_run_adds_ndiv_codes_on_ball_only_and_methods_names_every_row(tmp_path):
     rep = load_script("reproduce")
     full = rep.planned_runs(tmp_path, ["ball", "rope"], rep.FULL["methods"].split(","), [0], rep.FULL["extra_rows"])
-    assert [(task, row) for task, _, row, _ in full] == [("ball", "vae"), ("ball", "gan"), ("ball", "ndiv"),
-                                                         ("ball", "ndiv+codes"), ("rope", "vae"), ("rope", "gan"),
-                                                         ("rope", "ndiv")]
+    assert [(task, row) for task, _, row, _ in full] == [("ball", "ndiv"), ("ball", "vae"), ("ball", "gan"),
+                                                         ("ball", "ndiv+codes"), ("rope", "ndiv"), ("rope", "vae"),
+                                                         ("rope", "gan")]  # ndiv first: the others may take its F
     named = rep.planned_runs(tmp_path, ["rope"], ["ndiv", "ndiv+codes"], [1, 2], {})
     assert [(run.name, seed) for _, run, _, seed in named] == [("rope-ndiv-s1", 1), ("rope-ndiv-s2", 2),
                                                                ("rope-ndiv+codes-s1", 1), ("rope-ndiv+codes-s2", 2)]
@@ -211,3 +211,28 @@ def test_reproduce_exits_with_one_error_line_when_a_step_fails(tmp_path):
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith("reproduce: error: fit ball-ndiv-s0 failed") and "resumes" in last, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_rope_and_roller_baselines_take_the_f_of_their_seeds_ndiv_run_and_ball_trains_its_own(tmp_path):
+    rep = load_script("reproduce")
+    runs = rep.planned_runs(tmp_path, ["ball", "rope", "roller"], rep.FULL["methods"].split(","), [0, 1],
+                            rep.FULL["extra_rows"])
+    donors = {run.name: donor.name for run, donor in rep.f_donors(runs, rep.FULL).items()}
+    assert donors == {f"{task}-{m}-s{s}": f"{task}-ndiv-s{s}" for task in ("rope", "roller") for m in ("vae", "gan")
+                      for s in (0, 1)}  # ball's F reads the autoencoder's feature (f_encoder = shared): its own
+    quick = rep.planned_runs(tmp_path, ["rope"], ["ndiv", "vae"], [0], {})
+    assert rep.f_donors(quick, dict(rep.FULL, presets=False)) == {}  # the trainer's defaults: F has no own encoder
+
+    calls = []
+
+    class Capture:
+        def run(self, label, argv, env=None):
+            calls.append(argv)
+
+    run = tmp_path / "runs" / "rope-vae-s0"
+    rep.fit(Capture(), tmp_path, "rope", run, "vae", 0, rep.FULL, 1, tmp_path / "runs" / "rope-ndiv-s0")
+    assert calls[-1][calls[-1].index("--f-from") + 1] == str(tmp_path / "runs" / "rope-ndiv-s0")
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    rep.fit(Capture(), tmp_path, "rope", run, "vae", 0, rep.FULL, 1, tmp_path / "runs" / "rope-ndiv-s0")
+    assert "--resume" in calls[-1] and "--f-from" not in calls[-1]  # a resumed run keeps the F it took

@@ -80,6 +80,8 @@ class TrainConfig:
     # chain_symmetries): 600 pushes teach it as 2,400
     f_chain_dilated: bool = False  # residual_chain's convolutions dilated 1, 2, 4: each point sees 28 points each
     # way along the chain instead of 12, at the same cost
+    f_from: str = ""  # a finished run whose F (and F's own encoder) this run takes instead of training its own: the
+    # same data, seed and F fields; stage 1 then trains the autoencoder alone and stage 2 updates no F (train/f_from.py)
     dynamics: str = "direct"  # direct: F maps (feature, action) to the next state; residual: F adds the predicted
     # motion (in the object's frame where the state has a pose) to the current state read from the feature;
     # residual_local: residual, and a chain's points (the rope's) each move in their own tangent/normal frame;

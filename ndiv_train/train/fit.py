@@ -18,6 +18,7 @@ from ndiv_data.errors import NdivError
 from ndiv_train.train import distributed as ddp
 from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
 from ndiv_train.train.data import TrainingData
+from ndiv_train.train.f_from import f_source, load_f
 from ndiv_train.models import Sizes, build_models, update_ema, use_encoder_readout
 from ndiv_train.train.runlog import RunLog, format_losses, progress_bar
 from ndiv_train.train.runs import RunPlan, run_folder, write_run_files
@@ -107,9 +108,11 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
     if cfg.dynamics != "direct":
         nets["dyn"].set_scales(data.state_norm.mean, data.state_norm.std, data.states_state[data.state_index],
                                data.next_state)
+    start, elapsed, last = 0, 0.0, latest_checkpoint(plan.run_dir) if plan.resume else None
+    if cfg.f_from and last is None:  # a new run taking a finished run's F (a resumed one has it in its checkpoint)
+        load_f(nets, f_source(cfg, plan.data_path), ctx.device)
     opts = make_optimizers(cfg, nets)
     gen = torch.Generator().manual_seed(cfg.seed * 7919 + ctx.rank)  # this rank's batches and latents
-    start, elapsed, last = 0, 0.0, latest_checkpoint(plan.run_dir) if plan.resume else None
     if last is not None:
         saved = load_checkpoint(last, ctx.device)
         restore(saved, nets, opts)
@@ -125,8 +128,8 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
         for step in range(start, cfg.total_steps):
             if step < cfg.ae_steps:
                 stage, out = "ae", ae_step(cfg, data, trained, opts, gen)
-            elif step < cfg.stage1_steps:
-                stage, out = "f_enc", f_encoder_step(cfg, data, trained, opts, step)
+            elif step < cfg.stage1_steps:  # F's encoder alone (nothing to do when F is taken from f_from)
+                stage, out = "f_enc", {} if cfg.f_from else f_encoder_step(cfg, data, trained, opts, step)
             else:
                 if feats is None:  # stage boundary, or a resume inside stage 2: same encoder, same features
                     feats = cache_features(cfg, data, unwrap(nets["ae"]), unwrap(nets["f_enc"]) if "f_enc" in nets else None)
@@ -135,7 +138,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
                 stage, now = cfg.method, cfg.at_step(step)  # now: N and ndiv_lambda of this step (samples_start)
                 set_lr(cfg, opts, cfg.lr_factor(step))
                 batches = draw_batches(now, data, feats, gen)
-                f_on = not cfg.f_steps or step < cfg.stage1_steps + cfg.f_steps  # F's own length (f_steps)
+                f_on = not cfg.f_from and (not cfg.f_steps or step < cfg.stage1_steps + cfg.f_steps)  # F's length
                 f_update = (side.submit(dynamics_step, now, data, feats, trained, opts, batches[-1].rows)
                             if f_on else None)
                 out = (vae_step if cfg.method == "vae" else gan_step)(now, trained, opts, batches)

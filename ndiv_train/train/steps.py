@@ -79,7 +79,7 @@ def ae_step(cfg, data, nets, opts, gen) -> dict:
         readout = losses.l2_loss(nets["ae_head"](feature), state_target(data, nets, vectors))
         loss = recon + cfg.ae_state_weight * readout
         out = {"ae": recon.detach(), "ae_state": readout.detach()}
-    if "f_enc" in nets:  # F's own encoder: the state, read out of the same images
+    if "f_enc" in nets and not cfg.f_from:  # F's own encoder: the state, read out of the same images
         f_loss = f_encoder_loss(data, nets, x, vectors)
         loss = loss + f_loss
         out["f_enc"] = f_loss.detach()
