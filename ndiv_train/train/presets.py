@@ -13,7 +13,8 @@ from ndiv_data.errors import NdivError
 
 PRESETS_DIR = Path(__file__).resolve().parent.parent / "presets"
 # where and how a run goes, not what it learns: these come from the command line (and `preset` records the file)
-RUN_FIELDS = ("seed", "device", "cpu_threads", "f_thread", "checkpoint_every", "keep_checkpoints", "log_every", "preset")
+RUN_FIELDS = ("seed", "device", "cpu_threads", "f_thread", "checkpoint_every", "keep_checkpoints", "log_every", "preset",
+              "f_from")
 NONE = "none"  # --preset none: the TrainConfig defaults
 
 
