@@ -5,6 +5,16 @@ from __future__ import annotations
 import pytest
 
 
+@pytest.fixture(scope="session", autouse=True)
+def fit_cache_folder(tmp_path_factory):
+    """The chain fits' disk cache (ndiv_train/sample/fit_cache.py) in a folder of this session, not ~/.cache."""
+    import os
+
+    os.environ["NDIV_CACHE"] = str(tmp_path_factory.mktemp("ndiv-cache"))
+    yield
+    os.environ.pop("NDIV_CACHE", None)
+
+
 @pytest.fixture(scope="session")
 def ball_dir(tmp_path_factory):
     from ndiv_data.generate import GenerateRequest, generate

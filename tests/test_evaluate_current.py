@@ -85,6 +85,29 @@ def test_fits_are_shared_by_runs_that_read_an_image_alike(evals, monkeypatch):
     assert calls
 
 
+def test_fits_kept_on_disk_serve_another_process(evals, monkeypatch):
+    from ndiv_train.sample import trained_run
+
+    root, out = evals
+    image = _row(out["read"][1], "image", "state")[None]
+    run = load_run(root / "run")
+    run.drawing = outcomes.drawing(run.data_path)
+    first = run.fitted_states(image)  # fitted on the drawing here or in the evaluations above: kept on disk
+    monkeypatch.setattr(trained_run, "_FITS", {})  # what another process starts with
+    calls = []
+    monkeypatch.setattr(chain_fit, "fit_chain", lambda *a, **k: calls.append("fit"))
+    monkeypatch.setattr(trained_run.chain_refine, "refine_chain", lambda *a, **k: calls.append("refine"))
+    again = load_run(root / "run")
+    again.drawing = outcomes.drawing(again.data_path)
+    np.testing.assert_array_equal(again.fitted_states(image), first)  # read from disk, bit for bit
+    assert not calls
+    monkeypatch.setattr(trained_run, "_FITS", {})
+    monkeypatch.setenv("NDIV_CACHE", "none")  # the cache off: fitted again
+    with pytest.raises(TypeError):  # the stand-in fit returns nothing: proof that it was called
+        again.fitted_states(image)
+    assert calls == ["fit"]
+
+
 @pytest.mark.parametrize("current, needle", [("fitted", "cannot be given the current state"),  # a direct F
                                              ("given", "cannot be given the current state"),
                                              ("x", "F's current state is one of read, given, fitted")])

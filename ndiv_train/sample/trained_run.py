@@ -29,7 +29,7 @@ from ndiv_train.train.config import config_from_dict
 from ndiv_train.train.data import Standardizer
 from ndiv_train.models import Sizes, ae_input, build_models, condition_on, draw_latents_numpy, latent_prior
 from ndiv_train.models.autoencoder import tensor_to_images
-from ndiv_train.sample import chain_fit, chain_refine
+from ndiv_train.sample import chain_fit, chain_refine, fit_cache
 from ndiv_train.train.runs import read_run_json
 
 CHUNK = 65536  # rows per forward pass when sampling
@@ -149,7 +149,8 @@ class TrainedRun:
         """(M, S) physical units: F's read-out of each image, its chain then fitted to the image by render
         and compare (sample/chain_fit.py; f_current = "fitted") and, with `self.drawing`, refined on the
         task's own drawing (sample/chain_refine.py). Fits are kept by image and read-out for the process
-        (_FITS), so planning many goals at one state fits it once, and runs that read it alike share it."""
+        (_FITS) and on disk (sample/fit_cache.py), so planning many goals at one state fits it once, and runs
+        that read it alike share it, in this process or another."""
         images = np.asarray(images, np.uint8)
         if feature is None:
             feature = self.features(np.zeros((len(images), self.info.state_dim), np.float32), images,
@@ -160,16 +161,23 @@ class TrainedRun:
         keys = [(source, hashlib.sha1(img.tobytes()).hexdigest(), hashlib.sha1(r.tobytes()).hexdigest())
                 for img, r in zip(images, read)]
         kind = "soft" if self.drawing is None else "drawn"
+        for k in keys:  # fits another process kept (sample/fit_cache.py)
+            for which in {"soft", kind}:
+                if (*k, which) not in _FITS and (kept := fit_cache.load((*k, which))) is not None:
+                    _FITS[(*k, which)] = kept
         if any((*k, kind) not in _FITS for k in keys):
             look, rest = self._appearance(source)
-        todo = [i for i, k in enumerate(keys) if (*k, "soft") not in _FITS]
+        todo = [i for i, k in enumerate(keys) if (*k, kind) not in _FITS and (*k, "soft") not in _FITS]
         if todo:
             chains = chain_fit.fit_chain(images[todo], read[todo, a:b].reshape(len(todo), -1, 2), look, rest)
-            _FITS.update({(*keys[i], "soft"): c for i, c in zip(todo, chains)})
+            for i, c in zip(todo, chains):
+                _FITS[(*keys[i], "soft")] = c
+                fit_cache.save((*keys[i], "soft"), c)
         for i in [i for i, k in enumerate(keys) if (*k, kind) not in _FITS]:
             draw = self._chain_drawing(read[i], len(images[i]))
             _FITS[(*keys[i], kind)] = chain_refine.refine_chain(images[i], _FITS[(*keys[i], "soft")], draw, rest,
                                                                 look.pixel)
+            fit_cache.save((*keys[i], kind), _FITS[(*keys[i], kind)])
         read[:, a:b] = np.stack([_FITS[(*k, kind)].ravel() for k in keys])
         return read
 
