@@ -1,7 +1,8 @@
 """The training loop, top to bottom. Stage 1 trains the state autoencoder; its encoder is then
 frozen and the features of every state and next state are cached; stage 2 trains the generative
 model (ndiv / gan: one D then one G update per step; vae: one cVAE update) and the forward dynamics
-F jointly, F on the same real rows the step drew. docs/training.md gives the reasons.
+F jointly, F on the same real rows the step drew; a run with `f_from` takes a finished run's F instead and
+trains none (train/f_from.py). docs/training.md gives the reasons.
 """
 from __future__ import annotations
 
