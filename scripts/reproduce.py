@@ -97,7 +97,7 @@ class Log:
                                    "python": platform.python_version()}, "steps": []}
         self.lock = threading.Lock()  # fits run in threads and log concurrently
         self.children: set[subprocess.Popen] = set()
-        self.failed: str | None = None  # the first failure's error line and output tail
+        self.failed: str | None = None  # the first failure's error line
 
     def run(self, label: str, argv: list[str], env=None) -> None:
         start = time.perf_counter()
