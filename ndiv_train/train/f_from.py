@@ -19,6 +19,8 @@ from pathlib import Path
 
 from ndiv_data.errors import NdivError
 from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint
+from ndiv_train.train.config import config_from_dict
+from ndiv_train.train.runs import read_json_object, read_run_json
 
 # what F is and what it reads: the autoencoder's fields and the seed (F predicts its next-image feature), F's
 # own fields (architecture, input, how it was trained: the config then says what the run's F is)
@@ -31,9 +33,6 @@ F_NETS = ("dyn", "f_enc")  # F and its own encoder
 def f_source(cfg, data_path: Path) -> Path:
     """The checkpoint F is taken from: the last one of run `cfg.f_from`, which must be finished and trained
     on the same file with the same F_FIELDS; one NdivError line otherwise."""
-    from ndiv_train.train.config import config_from_dict
-    from ndiv_train.train.runs import read_json_object, read_run_json
-
     source = Path(cfg.f_from)
     if cfg.f_encoder != "state":
         raise NdivError("f_from takes F with its own encoder: it needs f_encoder = state (F reading the "

@@ -23,7 +23,6 @@ from ndiv_data.io.locks import hold_lock
 from ndiv_train.train.checkpoint import checkpoint_dir, latest_checkpoint
 from ndiv_train.train.config import TrainConfig, apply_overrides, config_from_dict, load_config_file, save_config
 from ndiv_train.train.data import find_default_data, open_training_file
-from ndiv_train.train.f_from import f_source
 from ndiv_train.train.presets import NONE, PRESETS_DIR, choose_preset, preset_path
 
 DEFAULT_RUNS_ROOT = Path("runs")
@@ -109,8 +108,6 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
     name, path = choose_preset(info.task, row, preset)
     base = load_config_file(path) if path else {}
     cfg = apply_overrides(apply_overrides(TrainConfig(), base, str(path)), values | {"preset": name}, source).check()
-    if cfg.f_from:
-        f_source(cfg, data_path)  # checked before the run folder exists: a wrong source is one line, nothing written
     run_dir = Path(out) if out else default_run_dir(info.task, cfg.method, cfg.seed)
     if latest_checkpoint(run_dir):  # a folder without one holds a run that failed before it: reused
         raise NdivError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another --out")
