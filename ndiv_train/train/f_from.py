@@ -37,6 +37,8 @@ def f_source(cfg, data_path: Path) -> Path:
     if cfg.f_encoder != "state":
         raise NdivError("f_from takes F with its own encoder: it needs f_encoder = state (F reading the "
                         "autoencoder's feature is tied to that run's generative model)")
+    if not (source / "run.json").is_file():
+        raise NdivError(f"f_from {source} is not a training run (it has no run.json)")
     body = read_run_json(source)
     if Path(body["data"]).resolve() != Path(data_path).resolve():
         raise NdivError(f"f_from {source} was trained on {body['data']}, not on {Path(data_path).resolve()}")
