@@ -161,10 +161,13 @@ class TrainedRun:
         keys = [(source, hashlib.sha1(img.tobytes()).hexdigest(), hashlib.sha1(r.tobytes()).hexdigest())
                 for img, r in zip(images, read)]
         kind = "soft" if self.drawing is None else "drawn"
-        for k in keys:  # fits another process kept (sample/fit_cache.py)
-            for which in {"soft", kind}:
-                if (*k, which) not in _FITS and (kept := fit_cache.load((*k, which))) is not None:
+        for k in keys:  # fits another process kept (sample/fit_cache.py): the final one, else the soft one under it
+            for which in dict.fromkeys((kind, "soft")):
+                if (*k, kind) in _FITS or (*k, which) in _FITS:
+                    break
+                if (kept := fit_cache.load((*k, which))) is not None:
                     _FITS[(*k, which)] = kept
+                    break
         if any((*k, kind) not in _FITS for k in keys):
             look, rest = self._appearance(source)
         todo = [i for i, k in enumerate(keys) if (*k, kind) not in _FITS and (*k, "soft") not in _FITS]

@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ndiv_data.errors import NdivError
-from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint
+from ndiv_train.train.checkpoint import PATTERN, latest_checkpoint, load_checkpoint
 from ndiv_train.train.config import config_from_dict
 from ndiv_train.train.runs import read_json_object, read_run_json
 
@@ -37,9 +37,10 @@ def f_source(cfg, data_path: Path) -> Path:
     if cfg.f_encoder != "state":
         raise NdivError("f_from takes F with its own encoder: it needs f_encoder = state (F reading the "
                         "autoencoder's feature is tied to that run's generative model)")
-    if not (source / "run.json").is_file():
-        raise NdivError(f"f_from {source} is not a training run (it has no run.json)")
-    body = read_run_json(source)
+    try:
+        body = read_run_json(source)
+    except NdivError as exc:
+        raise NdivError(f"f_from: {exc}") from None
     if Path(body["data"]).resolve() != Path(data_path).resolve():
         raise NdivError(f"f_from {source} was trained on {body['data']}, not on {Path(data_path).resolve()}")
     theirs = config_from_dict(read_json_object(source / "config.json", "config.json"), f"{source}/config.json")
@@ -50,7 +51,7 @@ def f_source(cfg, data_path: Path) -> Path:
     if theirs.f_from:
         raise NdivError(f"f_from {source} took its own F from {theirs.f_from}: name that run instead")
     last = latest_checkpoint(source)
-    step = int(load_checkpoint(last)["step"]) if last else 0
+    step = int(PATTERN.search(last.name).group(1)) if last else 0  # the file's name holds its step
     if step < theirs.total_steps:
         raise NdivError(f"f_from {source} is not finished (step {step} of {theirs.total_steps}): F is taken "
                         f"from a finished run")

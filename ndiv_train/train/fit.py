@@ -110,8 +110,8 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
         nets["dyn"].set_scales(data.state_norm.mean, data.state_norm.std, data.states_state[data.state_index],
                                data.next_state)
     start, elapsed, last = 0, 0.0, latest_checkpoint(plan.run_dir) if plan.resume else None
-    if cfg.f_from and last is None:  # a new run taking a finished run's F (a resumed one has it in its checkpoint)
-        load_f(nets, f_source(cfg, plan.data_path), ctx.device)
+    if cfg.f_from and last is None:  # a new run taking a finished run's F, checked by fit() (a resumed one has
+        load_f(nets, latest_checkpoint(Path(cfg.f_from)), ctx.device)  # it in its own checkpoint)
     opts = make_optimizers(cfg, nets)
     gen = torch.Generator().manual_seed(cfg.seed * 7919 + ctx.rank)  # this rank's batches and latents
     if last is not None:
