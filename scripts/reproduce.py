@@ -166,17 +166,24 @@ def threads_env(threads: int) -> dict:
                 OPENBLAS_NUM_THREADS=str(threads))
 
 
+def fit_request(task: str, row: str, cfg: dict) -> tuple[str | None, Path | None, dict, list[str]]:
+    """What a row's fit asks the trainer for: (--preset, --config file, the options, the --set pairs).
+    `fit` puts it on the command line and `row_config` composes it as the trainer does."""
+    method, sets = VARIANTS.get(row, (row, []))
+    preset = (f"{task}/{row}" if preset_path(task, row) else None) if cfg["presets"] else "none"
+    quick = HERE / "quick" / f"{task}-{row}.toml"
+    options = {"method": method} | {k: cfg[k] for k in ("steps", "ae_steps") if cfg[k]}  # over the preset's
+    return preset, (quick if cfg["quick_configs"] and quick.exists() else None), options, sets
+
+
 def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: dict, threads: int,
         f_from: Path | None = None) -> None:
-    method, overrides = VARIANTS.get(row, (row, []))
-    preset = (f"{task}/{row}" if preset_path(task, row) else None) if cfg["presets"] else "none"
+    preset, config, options, sets = fit_request(task, row, cfg)
     resume = (run / "config.json").exists()  # finishes an interrupted run; a finished one returns at once
-    argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--method", method, "--seed", str(seed),
-            "--out", str(run), "--quiet", *(["--preset", preset] if preset and not resume else []), *overrides]
-    quick = HERE / "quick" / f"{task}-{row}.toml"
-    argv += ["--config", str(quick)] if cfg["quick_configs"] and quick.exists() else []
-    argv += ["--steps", str(cfg["steps"])] if cfg["steps"] else []  # an option overrides the preset's value
-    argv += ["--ae-steps", str(cfg["ae_steps"])] if cfg["ae_steps"] else []
+    argv = [tool("ndiv-train"), "fit", "--data", str(data / "sparse.h5"), "--seed", str(seed), "--out", str(run),
+            "--quiet", *(["--preset", preset] if preset and not resume else []), *sets]
+    argv += ["--config", str(config)] if config else []
+    argv += [a for k, v in options.items() for a in (f"--{k.replace('_', '-')}", str(v))]
     if resume:  # keeping the preset it started from (and the F it took)
         argv.append("--resume")
     elif f_from is not None:
@@ -185,19 +192,14 @@ def fit(log: Log, data: Path, task: str, run: Path, row: str, seed: int, cfg: di
 
 
 def row_config(task: str, row: str, cfg: dict):
-    """The TrainConfig a row's fit starts from here: its preset (or the defaults), the quick file over it,
-    the row's overrides and the run's --steps / --ae-steps."""
-    from ndiv_train.train.config import TrainConfig, apply_overrides, load_config_file, parse_assignments
+    """The TrainConfig a row's fit starts from here (its seed aside): `fit_request` composed by the trainer's
+    own `new_config`, the config file under the options under --set, as `ndiv-train fit` merges them."""
+    from ndiv_train.train.config import load_config_file, parse_assignments
+    from ndiv_train.train.runs import new_config
 
-    method, overrides = VARIANTS.get(row, (row, []))
-    path = preset_path(task, row) if cfg["presets"] else None
-    values = load_config_file(path) if path else {}
-    quick = HERE / "quick" / f"{task}-{row}.toml"
-    if cfg["quick_configs"] and quick.exists():
-        values |= load_config_file(quick)
-    values |= {"method": method} | parse_assignments(overrides[1::2])
-    values |= {k: cfg[k] for k in ("steps", "ae_steps") if cfg[k]}
-    return apply_overrides(TrainConfig(), values, row)
+    preset, config, options, sets = fit_request(task, row, cfg)
+    values = (load_config_file(config) if config else {}) | options | parse_assignments(sets[1::2])
+    return new_config(task, values, row, preset)
 
 
 def f_donors(runs: list[tuple], cfg: dict) -> dict:

@@ -52,6 +52,10 @@ def test_presets_reach_the_fit_and_an_explicit_steps_wins(tmp_path):
     assert picked == {"vae": ("ball/vae", 32, 2), "ndiv": ("ball/ndiv", 512, 2), "ndiv+codes": ("ball/ndiv+codes", 512, 2),
                       "msgan": ("none", 32, 2), "quick": ("none", 32, 2)}  # --steps beats every preset's
     assert (config["ndiv+codes"]["latent_codes"], config["ndiv+codes"]["ndiv_lambda"]) == (8, 40.0)
+    rows = {"vae": ("vae", cfg), "ndiv": ("ndiv", cfg), "ndiv+codes": ("ndiv+codes", cfg), "msgan": ("msgan", cfg),
+            "quick": ("ndiv", dict(cfg, presets=False))}
+    for name, (row, c) in rows.items():  # what f_donors compares is what each fit wrote, field for field
+        assert rep.row_config("ball", row, c).to_dict() == config[name], name
     assert rep.FULL["presets"] and rep.QUICK["presets"]  # the quick run starts from the presets too
     assert rep.QUICK["quick_configs"] and not rep.FULL["quick_configs"]
 

@@ -73,6 +73,15 @@ def read_run_json(run_dir: Path) -> dict:
     return body
 
 
+def new_config(task: str, values: dict, source: str = "options", preset: str | None = None) -> TrainConfig:
+    """The checked config a new run of `task` starts from: the preset (`preset` None: the task's file for
+    the row `values` ask for, "none": the defaults) with `values` (config file, options, --set) over it."""
+    row = apply_overrides(TrainConfig(), values, source).label  # the row asked for, before any preset
+    name, path = choose_preset(task, row, preset)
+    base = load_config_file(path) if path else {}
+    return apply_overrides(apply_overrides(TrainConfig(), base, str(path)), values | {"preset": name}, source).check()
+
+
 def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, source: str = "options",
              preset: str | None = None) -> RunPlan:
     """The config, data file and run folder of `ndiv-train fit`; one-line NdivErrors for bad input.
@@ -104,10 +113,7 @@ def plan_run(data: Path | None, out: Path | None, resume: bool, values: dict, so
         return RunPlan(cfg, data_path, Path(out), True, open_training_file(data_path))
     data_path = Path(data) if data else find_default_data()
     info = open_training_file(data_path)
-    row = apply_overrides(TrainConfig(), values, source).label  # the row asked for, before any preset
-    name, path = choose_preset(info.task, row, preset)
-    base = load_config_file(path) if path else {}
-    cfg = apply_overrides(apply_overrides(TrainConfig(), base, str(path)), values | {"preset": name}, source).check()
+    cfg = new_config(info.task, values, source, preset)
     run_dir = Path(out) if out else default_run_dir(info.task, cfg.method, cfg.seed)
     if latest_checkpoint(run_dir):  # a folder without one holds a run that failed before it: reused
         raise NdivError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another --out")
