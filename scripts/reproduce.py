@@ -273,10 +273,15 @@ def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: i
 
 def planned_runs(out: Path, tasks: list[str], methods: list[str], seeds: list[int], extra: dict) -> list[tuple]:
     """(task, run folder, row, seed) of every fit: each task's ndiv runs first (the other rows of a seed may
-    take their F from its ndiv run: f_donors), then its other methods, then its extra rows."""
+    take their F from its ndiv run: f_donors), then its other methods and extra rows seed by seed, so
+    that the rows of the seeds whose ndiv run ends first fill the cores beside the last ndiv fit."""
     rows = {task: methods + (extra[task].split(",") if task in extra else []) for task in tasks}
-    rows = {task: sorted(names, key=lambda m: m != "ndiv") for task, names in rows.items()}  # a stable sort
-    return [(task, out / "runs" / f"{task}-{m}-s{s}", m, s) for task in tasks for m in rows[task] for s in seeds]
+    runs = []
+    for task in tasks:
+        first = [(task, s, "ndiv") for s in seeds if "ndiv" in rows[task]]
+        rest = [(task, s, m) for s in seeds for m in rows[task] if m != "ndiv"]
+        runs += [(t, out / "runs" / f"{t}-{m}-s{s}", m, s) for t, s, m in first + rest]
+    return runs
 
 
 def run_all(args, cfg: dict, log: Log, out: Path, tasks: list[str], methods: list[str], seeds: list[int]) -> None:

@@ -91,9 +91,11 @@ def test_the_full_run_adds_ndiv_codes_on_ball_only_and_methods_names_every_row(t
     assert [(task, row) for task, _, row, _ in full] == [("ball", "ndiv"), ("ball", "vae"), ("ball", "gan"),
                                                          ("ball", "ndiv+codes"), ("rope", "ndiv"), ("rope", "vae"),
                                                          ("rope", "gan")]  # ndiv first: the others may take its F
-    named = rep.planned_runs(tmp_path, ["rope"], ["ndiv", "ndiv+codes"], [1, 2], {})
-    assert [(run.name, seed) for _, run, _, seed in named] == [("rope-ndiv-s1", 1), ("rope-ndiv-s2", 2),
-                                                               ("rope-ndiv+codes-s1", 1), ("rope-ndiv+codes-s2", 2)]
+    named = rep.planned_runs(tmp_path, ["rope"], ["ndiv", "vae", "ndiv+codes"], [1, 2], {})
+    assert [(run.name, seed) for _, run, _, seed in named] == [
+        ("rope-ndiv-s1", 1), ("rope-ndiv-s2", 2),  # every ndiv fit first, then the other rows seed by seed:
+        ("rope-vae-s1", 1), ("rope-ndiv+codes-s1", 1),  # seed 1's wait for no F beside seed 2's ndiv fit
+        ("rope-vae-s2", 2), ("rope-ndiv+codes-s2", 2)]
 
 
 def fake_run(tmp_path, name: str, dense: tuple[str, ...]):
