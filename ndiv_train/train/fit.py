@@ -178,9 +178,9 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
     """Train the plan's run: in this process, in `nproc` spawned DDP processes, or as one torchrun rank."""
     if nproc < 1:
         raise NdivError(f"--nproc must be at least 1, got {nproc}")
+    if plan.cfg.f_from and not plan.resume:  # here, or on every torchrun rank, before anything is written:
+        f_source(plan.cfg, plan.data_path)  # a wrong source is one line and no run folder
     if ddp.launched_by_torchrun():
-        if plan.cfg.f_from and not plan.resume:
-            f_source(plan.cfg, plan.data_path)  # every rank, before rank 0 writes anything
         ctx = ddp.init_from_env(plan.cfg.device)  # a rendezvous: every rank planned before rank 0 writes
         try:
             plan = ddp.broadcast(plan, ctx)
@@ -193,8 +193,6 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
         finally:
             ddp.shutdown()
     ddp.rank_device(plan.cfg.device, 0)  # a missing GPU is a clear error here, not in a child process
-    if plan.cfg.f_from and not plan.resume:
-        f_source(plan.cfg, plan.data_path)  # before the run folder exists: a wrong source is one line, nothing written
     with run_folder(plan):  # locked; a new run that fails before its first checkpoint leaves no folder
         if nproc == 1:
             return train_loop(plan, ddp.Context(0, 1, ddp.rank_device(plan.cfg.device, 0)), progress)
