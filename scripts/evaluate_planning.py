@@ -156,6 +156,7 @@ def main(argv=None) -> int:
                                    weight=args.weight, floor=args.floor)
         result |= {"task": truth.task, "dense": str(args.dense), "sparse": str(sparse), "reference": args.reference,
                    "f_current": args.f_current, "f_runs": [str(p) for p in args.f_runs or []], "f_mean": args.f_mean,
+                   "f_plain": args.f_plain,
                    "forward_models": {str(r.run_dir): r.forward_model for rs in runs.values() for r in rs},
                    "runs": {m: [str(r.run_dir) for r in rs] for m, rs in runs.items()}}
         write_text_atomic(args.out, json.dumps(result, indent=1, sort_keys=True))

@@ -291,6 +291,11 @@ def test_the_planning_table_compares_ndiv_with_the_strongest_other_row(tmp_path)
     path.write_text(json.dumps(data | {"f_current": "fitted"}))
     text = "\n".join(planning_markdown([read_planning(path)]))
     assert "; F's read-out of the rope fitted to the image, on the task's drawing (the image alone);" in text
+    assert "push alone" not in text
+    path.write_text(json.dumps(data | {"f_current": "fitted", "f_plain": True}))
+    text = "\n".join(planning_markdown([read_planning(path)]))
+    assert ("(the image alone); F's chain net on the push alone (not the mean over the push's four images);"
+            in text)
     path.write_text(json.dumps(data | {"f_runs": ["runs/f-s0", "runs/f-s1"], "f_mean": True}))
     text = "\n".join(planning_markdown([read_planning(path)]))
     assert "; every row ranked by the mean of the F of `runs/f-s0`, `runs/f-s1`;" in text

@@ -156,6 +156,34 @@ def test_ndivs_roller_evaluation_asks_for_the_check_row_and_is_redone_without_it
     assert calls and all("--check" not in argv for _, argv in calls)
 
 
+def test_ropes_planning_ranks_with_f_on_the_push_alone_and_is_redone_when_it_did_not(tmp_path):
+    rep = load_script("reproduce")
+    data, run = fake_run(tmp_path, "rope-ndiv-s0", ("dense.h5",))
+    (run / "eval.json").write_text("{}")
+    calls, written = [], {}
+
+    class Capture:
+        def run(self, label, argv, env=None):
+            calls.append(argv)
+            out = Path(argv[argv.index("--out") + 1])
+            out.write_text(json.dumps({"f_plain": "--f-plain" in argv} | written))
+
+    assert rep.PLANNING_F_PLAIN == ("rope",)
+    (path,) = rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    assert "--f-plain" in calls[0] and calls[0][calls[0].index("--f-current") + 1] == "fitted"
+    calls.clear()
+    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    assert calls == []  # newer than the evaluations and ranked as asked: kept
+    path.write_text(json.dumps({"f_plain": False}))  # an earlier run's planning, with the four images' mean
+    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    assert len(calls) == 1 and "--f-plain" in calls[0]
+    (tmp_path / "roller-ndiv-s0").mkdir()
+    (tmp_path / "roller-ndiv-s0" / "eval.json").write_text("{}")
+    calls.clear()
+    rep.planning(Capture(), tmp_path, data, [("roller", tmp_path / "roller-ndiv-s0", "ndiv", 0)], 1)
+    assert len(calls) == 1 and "--f-plain" not in calls[0]
+
+
 def test_the_training_states_curve_prints_each_ms_learned_rows_their_check_rows_and_train(tmp_path, capsys):
     curve = load_script("curve_training_states", SCRIPTS.parent / "benchmarks")
     cell = lambda v: {"mean": v, "std": 0.0, "count": 2}

@@ -23,6 +23,8 @@ def _forward_note(data: dict) -> str:
         notes.append("F given the test state (not reading the image)")
     elif current == "fitted":
         notes.append("F's read-out of the rope fitted to the image, on the task's drawing (the image alone)")
+    if data.get("f_plain"):
+        notes.append("F's chain net on the push alone (not the mean over the push's four images)")
     if data.get("f_runs"):
         whose = "the mean of the F of " if data.get("f_mean") else "the F of "
         notes.append("every row ranked by " + whose + ", ".join(f"`{p}`" for p in data["f_runs"]))
