@@ -61,10 +61,8 @@ F_CURRENT = {"rope": "fitted"}
 # learned from the training rows, sample/outcome_check.py). Roller, 3 fits of the preset: SW 0.0579 -> 0.052
 # (`train` 0.0529), outcome validity 0.742 -> 0.78; ~1.5 minutes a run (docs/results.md).
 CHECK_TASKS = ("roller",)
-# Tasks whose planning ranks with F's chain net on the push alone (scripts/evaluate_planning.py --f-plain), not
-# the mean over a push's four images its evaluations predict with: one chain pass a candidate, not four. Rope,
-# Table 1's nine runs: 807 s against 2,737 s, the latent search at M = 1,000 0.752 / 0.838 success@1 / @5
-# against replay's 0.730 / 0.788 (the mean over four: 0.768 / 0.848 against 0.737 / 0.788; docs/results.md, "Planning").
+# Planning with F's chain net on the push alone (--f-plain): one chain pass a candidate, not the four of the mean
+# its evaluations use. Rope, Table 1's runs: 807 s against 2,737 s, the search 0.752 / 0.838 against 0.768 / 0.848.
 PLANNING_F_PLAIN = ("rope",)
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 PUSHES = 600  # sparse samples of every task, as in the seed
@@ -262,21 +260,18 @@ def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int
 
 def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: int) -> list[Path]:
     """The planning evaluation of one task's runs (specs/evaluation.md, section 8), when an ndiv run
-    ranks its references; skipped when its file is newer than every run's eval.json and ranked with the F
-    the task's planning asks for (PLANNING_F_PLAIN)."""
+    ranks its references; skipped when newer than every run's eval.json and ranked as PLANNING_F_PLAIN asks."""
     if not any(r[2] == "ndiv" for r in task_runs):
         return []
-    task = task_runs[0][0]
+    task, plain = task_runs[0][0], task_runs[0][0] in PLANNING_F_PLAIN
     path = out / "planning" / f"planning-{task}.json"
     evals = [r[1] / "eval.json" for r in task_runs]
-    plain = task in PLANNING_F_PLAIN
     if not (path.exists() and all(e.exists() and e.stat().st_mtime < path.stat().st_mtime for e in evals)
             and json.loads(path.read_text()).get("f_plain", False) == plain):
         path.parent.mkdir(parents=True, exist_ok=True)
-        log.run(f"planning {task}", [sys.executable, str(HERE / "evaluate_planning.py"), "--dense",
-                                     str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs],
-                                     "--f-current", current_of(task), *(["--f-plain"] if plain else []),
-                                     "--out", str(path)], threads_env(threads))
+        argv = ["--dense", str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs], "--f-current",
+                current_of(task), *(["--f-plain"] if plain else []), "--out", str(path)]
+        log.run(f"planning {task}", [sys.executable, str(HERE / "evaluate_planning.py"), *argv], threads_env(threads))
     return [path]
 
 
