@@ -61,8 +61,7 @@ F_CURRENT = {"rope": "fitted"}
 # learned from the training rows, sample/outcome_check.py). Roller, 3 fits of the preset: SW 0.0579 -> 0.052
 # (`train` 0.0529), outcome validity 0.742 -> 0.78; ~1.5 minutes a run (docs/results.md).
 CHECK_TASKS = ("roller",)
-# Planning with F's chain net on the push alone (--f-plain): one chain pass a candidate, not the four of the mean
-# its evaluations use. Rope, Table 1's runs: 807 s against 2,737 s, the search 0.752 / 0.838 against 0.768 / 0.848.
+# Planning on F's chain net on the push alone (--f-plain), a quarter of the passes: rope 807 s, not 2,737 (results.md)
 PLANNING_F_PLAIN = ("rope",)
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 PUSHES = 600  # sparse samples of every task, as in the seed
@@ -260,14 +259,15 @@ def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int
 
 def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: int) -> list[Path]:
     """The planning evaluation of one task's runs (specs/evaluation.md, section 8), when an ndiv run
-    ranks its references; skipped when newer than every run's eval.json and ranked as PLANNING_F_PLAIN asks."""
+    ranks its references; skipped when newer than every eval.json and ranked as F_CURRENT, PLANNING_F_PLAIN ask."""
     if not any(r[2] == "ndiv" for r in task_runs):
         return []
     task, plain = task_runs[0][0], task_runs[0][0] in PLANNING_F_PLAIN
     path = out / "planning" / f"planning-{task}.json"
     evals = [r[1] / "eval.json" for r in task_runs]
-    if not (path.exists() and all(e.exists() and e.stat().st_mtime < path.stat().st_mtime for e in evals)
-            and json.loads(path.read_text()).get("f_plain", False) == plain):
+    saved = json.loads(path.read_text()) if path.exists() else {}
+    if not (saved and all(e.exists() and e.stat().st_mtime < path.stat().st_mtime for e in evals)
+            and (saved.get("f_current", "read"), saved.get("f_plain", False)) == (current_of(task), plain)):
         path.parent.mkdir(parents=True, exist_ok=True)
         argv = ["--dense", str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs], "--f-current",
                 current_of(task), *(["--f-plain"] if plain else []), "--out", str(path)]

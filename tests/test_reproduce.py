@@ -156,17 +156,18 @@ def test_ndivs_roller_evaluation_asks_for_the_check_row_and_is_redone_without_it
     assert calls and all("--check" not in argv for _, argv in calls)
 
 
-def test_ropes_planning_ranks_with_f_on_the_push_alone_and_is_redone_when_it_did_not(tmp_path):
+def test_ropes_planning_ranks_with_f_on_the_push_alone_and_is_redone_when_ranked_otherwise(tmp_path):
     rep = load_script("reproduce")
     data, run = fake_run(tmp_path, "rope-ndiv-s0", ("dense.h5",))
     (run / "eval.json").write_text("{}")
-    calls, written = [], {}
+    calls = []
 
     class Capture:
         def run(self, label, argv, env=None):
             calls.append(argv)
             out = Path(argv[argv.index("--out") + 1])
-            out.write_text(json.dumps({"f_plain": "--f-plain" in argv} | written))
+            current = argv[argv.index("--f-current") + 1]
+            out.write_text(json.dumps({"f_current": current, "f_plain": "--f-plain" in argv}))
 
     assert rep.PLANNING_F_PLAIN == ("rope",)
     (path,) = rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
@@ -174,9 +175,12 @@ def test_ropes_planning_ranks_with_f_on_the_push_alone_and_is_redone_when_it_did
     calls.clear()
     rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
     assert calls == []  # newer than the evaluations and ranked as asked: kept
-    path.write_text(json.dumps({"f_plain": False}))  # an earlier run's planning, with the four images' mean
+    path.write_text(json.dumps({"f_current": "fitted", "f_plain": False}))  # ranked with the four images' mean
     rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
     assert len(calls) == 1 and "--f-plain" in calls[0]
+    path.write_text(json.dumps({"f_plain": True}))  # F reading the rope off the image (f_current "read")
+    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    assert len(calls) == 2 and calls[1][calls[1].index("--f-current") + 1] == "fitted"
     (tmp_path / "roller-ndiv-s0").mkdir()
     (tmp_path / "roller-ndiv-s0" / "eval.json").write_text("{}")
     calls.clear()
