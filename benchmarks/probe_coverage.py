@@ -14,10 +14,12 @@ actions), all through the same code. The points are then grouped two ways:
   the outcome limits (--acceptance truth points a state, 0 to skip). The training actions are drawn
   from the cells in proportion to it, so a region with a low share is one the training data shows
   rarely, and one only a model of the state's outcome limits could put more samples in.
---variants adds two resamplings of G's draws that never see the hidden set, scored by the evaluation's
-code (outcome validity on the first 1,000, re-simulated): `flat`, n of 2n draws taken in proportion to
-|det dG/dz| (G's density over its image made uniform, which the truth is over the valid set; where the
-latent has more dims than the action, sqrt(det(J J^T)) stands in for it), and
+--variants adds other samplers of the same run, none of which sees the hidden set, scored by the
+evaluation's code (outcome validity on the first 1,000, re-simulated): two of G's moving average, `raw`
+(G's own weights, the average's input) and `averaged` (the average's weights averaged again over the run's
+saved checkpoints, a longer average), and two resamplings of G's draws: `flat`, n of 2n draws taken in
+proportion to |det dG/dz| (G's density over its image made uniform, which the truth is over the valid
+set; where the latent has more dims than the action, sqrt(det(J J^T)) stands in for it), and
 `widened`, z drawn from U(-0.03, 1.03)^d (G extrapolated past its latent cube, towards the faces).
 Shares and coverages are pooled over the states and runs. The last line is one JSON object.
 """
@@ -30,6 +32,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,6 +109,17 @@ def tally(counts: np.ndarray, covered: np.ndarray, groups: list[np.ndarray]) -> 
         counts[i] += covered[sel].sum(), sel.sum()
 
 
+def other_generators(run_dir: Path) -> dict:
+    """{name: the run with another G}: its raw G, and its moving average averaged over its checkpoints."""
+    raw, averaged = load_run(run_dir), load_run(run_dir)
+    raw.nets["gen_ema"] = raw.nets["gen"]
+    saved = [torch.load(c, map_location="cpu", weights_only=False)["models"]["gen_ema"]
+             for c in sorted((run_dir / "checkpoints").glob("*.pt"))]
+    averaged.nets["gen_ema"].load_state_dict({k: sum(sd[k] for sd in saved) / len(saved) if saved[0][k].is_floating_point()
+                                              else saved[-1][k] for k in saved[0]})
+    return {"raw": raw, "averaged": averaged}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, nargs="+", required=True)
@@ -113,7 +127,7 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=4000, help="samples drawn per state")
     parser.add_argument("--acceptance", type=int, default=800, help="truth points a state whose pooled acceptance "
                         "is simulated (0: skip)")
-    parser.add_argument("--variants", action="store_true", help="score the flat and widened resamplings")
+    parser.add_argument("--variants", action="store_true", help="score the raw, averaged, flat and widened samplers")
     args = parser.parse_args()
     truth = load_truth(args.dense, n=args.n)
     task = get_task(truth.task, **truth.sim_params)
@@ -127,6 +141,7 @@ def main() -> None:
     scored: dict[str, list[dict]] = {}
     for run_dir in args.runs:
         run = load_run(run_dir)
+        others = other_generators(run_dir) if args.variants else {}
         train = load_train(run.data_path, truth)
         with h5py.File(run.data_path, "r") as f:
             train_states = f["states/state"][()][np.unique(f["state_index"][()])]
@@ -150,7 +165,9 @@ def main() -> None:
                     tally(by_share[r], covered[pick], in_share)
             if args.variants:
                 rng = np.random.default_rng(2000 + s)
-                for name, acts in {"run": drawn, **variants(run, state, truth, task, args.n, rng)}.items():
+                same = {name: other.sample_actions(state.state[None], state.image[None], args.n,
+                                                   rng=np.random.default_rng(1000 + s))[0] for name, other in others.items()}
+                for name, acts in {"run": drawn, **same, **variants(run, state, truth, task, args.n, rng)}.items():
                     out = score_actions(acts, state, truth)
                     resim = simulated(task, state, truth, acts[:1000].astype(np.float64))
                     out["outcome_validity"] = float(resim["valid"].mean())
