@@ -1,5 +1,5 @@
 """Faults of the trainer's commands: files `validate` rejects, a dense file of another request, bad
---set values, malformed run files, a full disk, interrupts, two writers of one run, temporaries of
+--set values, malformed run files, a full disk, interrupts (of DDP fits too), two writers of one run, temporaries of
 killed processes, a failed fit. Each ends in one error line, a non-zero exit, no traceback, nothing
 lost and nothing left over (tests/faults.py)."""
 from __future__ import annotations
@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 
 import h5py
 import pytest
@@ -22,7 +23,7 @@ from ndiv_train.train import steps
 from ndiv_train.train.checkpoint import list_checkpoints
 from ndiv_train.train.fit import fit
 from ndiv_train.train.runs import plan_run
-from tests.faults import assert_one_error_line, leftovers, reseal, run, snapshot, start, wait_for
+from tests.faults import assert_one_error_line, children, leftovers, reseal, run, snapshot, start, wait_for
 
 # lr_decay none and no samples_start stretch: these tests resume the run to more steps, which the ball ndiv
 # preset's schedules refuse (a resume may not bend them)
@@ -203,3 +204,48 @@ def test_an_interrupted_fit_is_one_line_and_leaves_no_folder(data, tmp_path, sig
     assert proc.returncode == 130
     assert_one_error_line(1, err, "ndiv-train", "interrupted")
     assert not (tmp_path / "r").exists()
+
+
+def rank_pids(pid: int) -> list[int]:
+    """The DDP ranks a fit spawned (multiprocessing's spawn_main; not its resource tracker)."""
+    found = []
+    for child in children(pid):
+        try:
+            if b"spawn_main" in open(f"/proc/{child}/cmdline", "rb").read():
+                found.append(child)
+        except OSError:
+            continue
+    return found
+
+
+def gone(pid: int) -> bool:
+    """The process has exited (a zombie waiting for its new parent to reap it counts)."""
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL])
+def test_no_rank_outlives_a_ddp_fit_stopped_or_killed(data, tmp_path, signum):
+    """SIGTERM to the parent alone (not its group) stops its ranks before the error line, and the new run's
+    folder goes; after a SIGKILL, which the parent cannot act on, Linux sends each rank SIGINT (torch's
+    spawn asks for it) and they end too."""
+    proc = start("ndiv-train", "fit", "--data", data / "s0" / "sparse.h5", "--out", tmp_path / "r", "--quiet",
+                 "--nproc", "2", "--preset", "none", "--set", "ae_steps=2", "--set", "steps=100000",
+                 "--set", "checkpoint_every=100000", "--set", "hidden=16")
+    assert wait_for(lambda: len(rank_pids(proc.pid)) == 2 and (tmp_path / "r" / "metrics.csv").exists(), timeout=120)
+    ranks = rank_pids(proc.pid)
+    time.sleep(2)  # into stage 2 (2 autoencoder steps): ranks orphaned there trained on and rank 0 wrote on
+    try:
+        os.kill(proc.pid, signum)
+        _, err = proc.communicate(timeout=60)  # the ranks hold its stdout and stderr open while they run
+        assert wait_for(lambda: all(gone(p) for p in ranks), timeout=30), ranks
+    finally:
+        for pid in ranks:
+            if not gone(pid):
+                os.kill(pid, signal.SIGKILL)
+    if signum == signal.SIGTERM:
+        assert proc.returncode == 130
+        assert_one_error_line(1, err, "ndiv-train", "interrupted")
+        assert not (tmp_path / "r").exists()

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -137,15 +138,41 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def spawn(fn, nproc: int, args: tuple) -> None:
-    """Run fn(rank, nproc, *args) in nproc local processes; a child's NdivError comes back as one line."""
+def _stop(processes, grace: float = 10.0) -> None:
+    """SIGTERM the ranks still running, then SIGKILL those that outlive `grace` seconds."""
+    for p in processes:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
+
+
+def spawn(fn, nproc: int, args: tuple, pids: list[int] | None = None) -> None:
+    """Run fn(rank, nproc, *args) in nproc local processes; a child's NdivError comes back as one line.
+    `pids`, where given, receives the ranks' process ids as soon as they start.
+
+    The ranks never outlive this call: an interrupt or any error here stops them before it propagates.
+    torch's spawn alone leaves them running when its caller is interrupted: rank 0 goes on writing into a
+    folder this process has given up, and this process waits for them at exit, its error line printed. A
+    rank whose parent is killed outright gets SIGINT from Linux (torch's spawn asks for it)."""
     os.environ.setdefault("MASTER_ADDR", "127.0.0.1")
     os.environ["MASTER_PORT"] = str(free_port())
+    context = torch.multiprocessing.start_processes(fn, args=(nproc, *args), nprocs=nproc, join=False,
+                                                    start_method="spawn")
+    if pids is not None:
+        pids.extend(p.pid for p in context.processes)
     try:
-        torch.multiprocessing.spawn(fn, args=(nproc, *args), nprocs=nproc, join=True)
+        while not context.join():
+            pass
     except torch.multiprocessing.ProcessRaisedException as exc:
         lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
         last = lines[-1] if lines else "a training process failed"
         raise NdivError(last.split("NdivError: ", 1)[-1]) from None
     except torch.multiprocessing.ProcessExitedException as exc:
         raise NdivError(f"a training process died ({exc})") from None
+    finally:
+        _stop(context.processes)

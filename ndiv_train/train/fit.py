@@ -193,10 +193,11 @@ def fit(plan: RunPlan, nproc: int = 1, progress: bool = True) -> FitResult:
         finally:
             ddp.shutdown()
     ddp.rank_device(plan.cfg.device, 0)  # a missing GPU is a clear error here, not in a child process
-    with run_folder(plan):  # locked; a new run that fails before its first checkpoint leaves no folder
+    ranks: list[int] = []  # the spawned ranks' pids (rank 0 writes the TensorBoard log)
+    with run_folder(plan, writers=ranks):  # locked; a new run that fails before its first checkpoint leaves no folder
         if nproc == 1:
             return train_loop(plan, ddp.Context(0, 1, ddp.rank_device(plan.cfg.device, 0)), progress)
         t0 = time.perf_counter()
-        ddp.spawn(_worker, nproc, (plan, progress))
+        ddp.spawn(_worker, nproc, (plan, progress), pids=ranks)
         return FitResult(plan.run_dir, plan.cfg.total_steps, time.perf_counter() - t0, {},
                          latest_checkpoint(plan.run_dir))

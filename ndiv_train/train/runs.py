@@ -162,10 +162,11 @@ NEW_RUN_FILES = ("config.json", "run.json", "metrics.csv")
 
 
 @contextmanager
-def run_folder(plan: RunPlan) -> Iterator[None]:
+def run_folder(plan: RunPlan, writers: list[int] | None = None) -> Iterator[None]:
     """Hold the run folder's lock for the whole fit (a second fit or --resume of it is refused in one
     line); a new run that ends before its first checkpoint removes what it wrote, so the same --out
-    starts afresh."""
+    starts afresh. `writers`: the pids of the processes that train for this one (DDP ranks: rank 0
+    writes the TensorBoard log), filled in while the fit runs."""
     created = not plan.run_dir.exists()
     try:
         plan.run_dir.mkdir(parents=True, exist_ok=True)
@@ -181,15 +182,16 @@ def run_folder(plan: RunPlan) -> Iterator[None]:
             yield
     except BaseException:
         if wrote and not plan.resume and latest_checkpoint(plan.run_dir) is None:
-            _remove_new_run(plan.run_dir, created)
+            _remove_new_run(plan.run_dir, created, [os.getpid(), *(writers or [])])
         raise
 
 
-def _remove_new_run(run_dir: Path, created: bool) -> None:
+def _remove_new_run(run_dir: Path, created: bool, writers: list[int]) -> None:
     for name in NEW_RUN_FILES:
         (run_dir / name).unlink(missing_ok=True)
-    for events in run_dir.glob(f"events.out.tfevents.*.{os.getpid()}"):  # this process's TensorBoard log
-        events.unlink(missing_ok=True)
+    for pid in writers:  # the TensorBoard log of this process or of a rank it spawned
+        for events in run_dir.glob(f"events.out.tfevents.*.{pid}"):
+            events.unlink(missing_ok=True)
     for folder in ([checkpoint_dir(run_dir)] + ([run_dir] if created else [])):
         try:
             folder.rmdir()  # only when empty: anything else in it was not ours
