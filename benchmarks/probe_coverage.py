@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from probe_edges import signed_margins  # noqa: E402
 from probe_filter import KEYS, simulated  # noqa: E402
 from ndiv_data.tasks import get_task  # noqa: E402
 from ndiv_train.evaluation.metrics import _kth_neighbour_radius  # noqa: E402
@@ -57,17 +58,11 @@ ROWS = ("run", "oracle", "train")
 
 def margins(actions: np.ndarray, low, high, period, scale) -> np.ndarray:
     """(n, A) each action's distance inside the cell holding it to that cell's faces, per dim (normalised)."""
+    signed = signed_margins(actions, low, high, period, scale)  # (n, K, A)
     best = np.full(actions.shape, -np.inf)
     for k in range(len(low)):
-        m = np.empty_like(actions)
-        for j in range(actions.shape[1]):
-            x = actions[:, j]
-            if period[j]:  # the angle nearest the cell's centre
-                c = (low[k, j] + high[k, j]) / 2
-                x = c + np.mod(x - c + period[j] / 2, period[j]) - period[j] / 2
-            m[:, j] = np.minimum(x - low[k, j], high[k, j] - x) * scale[j]
-        inside = (m >= 0).all(1)
-        best[inside] = m[inside]
+        inside = (signed[:, k] >= 0).all(1)
+        best[inside] = signed[inside, k]
     return best
 
 

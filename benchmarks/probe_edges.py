@@ -21,8 +21,10 @@ import numpy as np
 RADII = (0.02, 0.05, 0.1, 0.2)
 
 
-def outside(actions: np.ndarray, low: np.ndarray, high: np.ndarray, period: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """(n, K, A) how far each action lies outside each cell along each dim, in normalised units."""
+def signed_margins(actions: np.ndarray, low: np.ndarray, high: np.ndarray, period: np.ndarray,
+                   scale: np.ndarray) -> np.ndarray:
+    """(n, K, A) each action's distance inside each cell's two faces along each dim, the nearer one, in
+    normalised units: negative outside the cell along that dim (angles wrapped about the cell's centre)."""
     out = np.zeros((len(actions), len(low), actions.shape[1]))
     for k in range(len(low)):
         for j in range(actions.shape[1]):
@@ -30,8 +32,13 @@ def outside(actions: np.ndarray, low: np.ndarray, high: np.ndarray, period: np.n
             if period[j]:  # the angle nearest the cell's centre
                 c = (low[k, j] + high[k, j]) / 2
                 x = c + np.mod(x - c + period[j] / 2, period[j]) - period[j] / 2
-            out[:, k, j] = np.maximum(0.0, np.maximum(low[k, j] - x, x - high[k, j])) * scale[j]
+            out[:, k, j] = np.minimum(x - low[k, j], high[k, j] - x) * scale[j]
     return out
+
+
+def outside(actions: np.ndarray, low: np.ndarray, high: np.ndarray, period: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(n, K, A) how far each action lies outside each cell along each dim, in normalised units."""
+    return np.maximum(0.0, -signed_margins(actions, low, high, period, scale))
 
 
 def main() -> None:
