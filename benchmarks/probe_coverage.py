@@ -110,8 +110,9 @@ def other_generators(run_dir: Path) -> dict:
     raw.nets["gen_ema"] = raw.nets["gen"]
     saved = [torch.load(c, map_location="cpu", weights_only=False)["models"]["gen_ema"]
              for c in sorted((run_dir / "checkpoints").glob("*.pt"))]
-    averaged.nets["gen_ema"].load_state_dict({k: sum(sd[k] for sd in saved) / len(saved) if saved[0][k].is_floating_point()
-                                              else saved[-1][k] for k in saved[0]})
+    mean = {k: sum(sd[k] for sd in saved) / len(saved) if saved[0][k].is_floating_point() else saved[-1][k]
+            for k in saved[0]}
+    averaged.nets["gen_ema"].load_state_dict(mean)
     return {"raw": raw, "averaged": averaged}
 
 
@@ -161,7 +162,8 @@ def main() -> None:
             if args.variants:
                 rng = np.random.default_rng(2000 + s)
                 same = {name: other.sample_actions(state.state[None], state.image[None], args.n,
-                                                   rng=np.random.default_rng(1000 + s))[0] for name, other in others.items()}
+                                                   rng=np.random.default_rng(1000 + s))[0]
+                        for name, other in others.items()}
                 for name, acts in {"run": drawn, **same, **variants(run, state, truth, task, args.n, rng)}.items():
                     out = score_actions(acts, state, truth)
                     resim = simulated(task, state, truth, acts[:1000].astype(np.float64))

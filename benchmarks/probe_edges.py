@@ -36,7 +36,8 @@ def signed_margins(actions: np.ndarray, low: np.ndarray, high: np.ndarray, perio
     return out
 
 
-def outside(actions: np.ndarray, low: np.ndarray, high: np.ndarray, period: np.ndarray, scale: np.ndarray) -> np.ndarray:
+def outside(actions: np.ndarray, low: np.ndarray, high: np.ndarray, period: np.ndarray,
+            scale: np.ndarray) -> np.ndarray:
     """(n, K, A) how far each action lies outside each cell along each dim, in normalised units."""
     return np.maximum(0.0, -signed_margins(actions, low, high, period, scale))
 
