@@ -2,6 +2,11 @@
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
+import os
+import signal
+import threading
+import time
 
 import torch
 
@@ -54,3 +59,32 @@ def test_nproc_2_through_fit_differs_from_one_process(tmp_path):
     one = load_checkpoint(list_checkpoints(tmp_path / "one")[-1])["models"]["gen"]
     assert all(torch.isfinite(v).all() for v in two.values())
     assert any(not torch.equal(one[k], two[k]) for k in one)  # two ranks average two batches per step
+
+
+def _deaf_to_sigterm(ready):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ready.set()
+    time.sleep(600)
+
+
+def test_a_second_interrupt_while_ranks_stop_kills_them_at_once():
+    """_stop gives a rank that ignores SIGTERM its grace; a second Ctrl-C inside it ends the wait: the rank
+    is killed and _stop returns, where the interrupt used to escape with the rank still running."""
+    mp = multiprocessing.get_context("spawn")
+    ready = mp.Event()
+    rank = mp.Process(target=_deaf_to_sigterm, args=(ready,))
+    rank.start()
+    try:
+        assert ready.wait(60)
+        threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+        began, escaped = time.monotonic(), False
+        try:
+            ddp._stop([rank], grace=120.0)
+        except KeyboardInterrupt:
+            escaped = True
+        assert not escaped and not rank.is_alive() and rank.exitcode == -signal.SIGKILL
+        assert time.monotonic() - began < 30
+    finally:
+        if rank.is_alive():
+            rank.kill()
+            rank.join()

@@ -139,13 +139,18 @@ def free_port() -> int:
 
 
 def _stop(processes, grace: float = 10.0) -> None:
-    """SIGTERM the ranks still running, then SIGKILL those that outlive `grace` seconds."""
+    """SIGTERM the ranks still running, then SIGKILL those that outlive `grace` seconds; an interrupt
+    while waiting (a second Ctrl-C) cuts the grace short: the ranks are killed and this returns."""
     for p in processes:
         if p.is_alive():
             p.terminate()
     deadline = time.monotonic() + grace
+    try:
+        for p in processes:
+            p.join(max(0.0, deadline - time.monotonic()))
+    except KeyboardInterrupt:
+        pass
     for p in processes:
-        p.join(max(0.0, deadline - time.monotonic()))
         if p.is_alive():
             p.kill()
             p.join()
