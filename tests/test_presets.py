@@ -67,9 +67,12 @@ def test_a_new_run_starts_from_its_tasks_preset_and_the_command_line_overrides_i
 def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task):
     plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
     # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none; and it keeps
-    # d_action_scale = 1 and 16,000 steps, the values its rows were measured with (the conditional row: 2, 32,000)
+    # d_action_scale = 1, 16,000 steps and (rope) a constant learning rate, the values its rows were measured
+    # with (the conditional row: 2, 32,000 and, on rope, ball's schedule)
     differ = {k for k in plain if plain[k] != blind[k]}
-    assert differ == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale", "steps"}
+    schedule = {"lr_decay", "lr_decay_start"} if task == "rope" else set()
+    assert differ == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale", "steps"} | schedule
+    assert (blind["lr_decay"], blind["lr_decay_start"]) == ("none", 0.0)
     assert blind["condition"] == "none" and blind["cond_noise"] == 0 and blind["sample_cond_noise"] is False
     assert (blind["d_action_scale"], plain["d_action_scale"]) == (1.0, 2.0)
     assert (blind["steps"], plain["steps"]) == (16000, 32000)
