@@ -262,8 +262,7 @@ def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: i
     ranks its references; skipped when newer than every eval.json and ranked as F_CURRENT, PLANNING_F_PLAIN ask."""
     if not any(r[2] == "ndiv" for r in task_runs):
         return []
-    task = task_runs[0][0]
-    plain = task in PLANNING_F_PLAIN
+    task, plain = task_runs[0][0], task_runs[0][0] in PLANNING_F_PLAIN
     path = out / "planning" / f"planning-{task}.json"
     evals = [r[1] / "eval.json" for r in task_runs]
     saved = json.loads(path.read_text()) if path.exists() else {}
