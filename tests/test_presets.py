@@ -68,15 +68,14 @@ def test_the_blind_preset_is_the_ndiv_preset_conditioned_on_nothing(task):
     plain, blind = (load_config_file(preset_path(task, row)) for row in ("ndiv", "ndiv+blind"))
     # the blind row reads zeros: no feature for the conditioning noise to blur, so it has none; and it keeps
     # d_action_scale = 1, 16,000 steps and (rope) a constant learning rate, the values its rows were measured
-    # with (the conditional row: 2; 32,000 steps and ball's schedule on rope, 64,000 with F in the first 16,000
-    # on roller)
+    # with (the conditional row: 2, 32,000 and, on rope, ball's schedule)
     differ = {k for k in plain if plain[k] != blind[k]}
-    own = {"lr_decay", "lr_decay_start"} if task == "rope" else {"f_steps"}
-    assert differ == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale", "steps"} | own
+    schedule = {"lr_decay", "lr_decay_start"} if task == "rope" else set()
+    assert differ == {"condition", "cond_noise", "sample_cond_noise", "d_action_scale", "steps"} | schedule
     assert (blind["lr_decay"], blind["lr_decay_start"]) == ("none", 0.0)
     assert blind["condition"] == "none" and blind["cond_noise"] == 0 and blind["sample_cond_noise"] is False
     assert (blind["d_action_scale"], plain["d_action_scale"]) == (1.0, 2.0)
-    assert (blind["steps"], plain["steps"]) == (16000, 32000 if task == "rope" else 64000)
+    assert (blind["steps"], plain["steps"]) == (16000, 32000)
 
 
 def test_a_saved_config_without_a_later_field_takes_the_value_it_trained_with():
