@@ -3,13 +3,11 @@
     python scripts/reproduce.py            # full: ball, rope, roller x vae, gan, ndiv x seeds 0-2 (ball: + ndiv+codes)
     python scripts/reproduce.py --quick    # a few minutes: ball only, 5,700-step fits from the presets, 1 seed
 
-Multi-state tasks (rope, roller) get 10 held-out states (`--test-states 10`, `--dense-n 8000`: n = 4,000
-samples per state and row), 20,000 image-only states for the encoders (`--image-states 20000`), and
-dense_seen.h5 (`--seen-states 4`, the first four training states); every run of them is evaluated
-on it too, into RUN/eval_seen.json (the seen-states protocol, specs/evaluation.md section 7;
-re-simulated as the held-out one is), which the report shows as separate tables. `--states M` spreads the
-600 pushes over M training states instead of the task's 32 (benchmarks/curve_training_states.py runs one
-reproduction per M); below 2 pushes a state there are no seen-states references, so no dense_seen.h5.
+Multi-state tasks (rope, roller) get 10 held-out states (`--test-states 10`, `--dense-n 8000`: n = 4,000 samples per
+state and row), 20,000 image-only states for the encoders (`--image-states 20000`) and dense_seen.h5 (`--seen-states
+4`, the first four training states), on which every run is evaluated too (RUN/eval_seen.json, re-simulated: the
+seen-states protocol, specs/evaluation.md section 7). `--states M` spreads the 600 pushes over M training states
+instead of the task's 32; below 2 pushes a state there is no dense_seen.h5 (no seen-states references).
 
 Every step is the public command a user would type (ndiv-data generate, ndiv-train fit / evaluate /
 report, scripts/resimulate.py, scripts/evaluate_planning.py: the proposals of each task's runs for goals,
@@ -53,9 +51,8 @@ QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10
          "steps": 5700, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True,
          "planning": False}  # its planning evaluation (220 s for the three ball runs) would take make demo past 6 min
 # Where F takes the current state from in the evaluations, per task (default: its read-out of the image).
-# Rope's F adds its motion to the rope fitted to the image on the task's own drawing (`--f-current fitted`):
-# 0.09 cm per particle against its encoder's 2.2, F 24.6% of no-move's error for ndiv's samples (Table 1)
-# against 72% added to the encoder's read-out (docs/results.md). The fits cost ~11 s per state and F encoder.
+# Rope's F adds its motion to the rope fitted to the image on the task's own drawing (`--f-current fitted`): 0.09 cm
+# per particle against its encoder's 2.2, F 19.0% of no-move's error for ndiv's samples (Table 1), ~11 s a state.
 F_CURRENT = {"rope": "fitted"}
 # ndiv's evaluations on these tasks add the row ndiv+check (`--check`: G's draws kept by the outcome check
 # learned from the training rows, sample/outcome_check.py). Roller, 3 fits of the preset: SW 0.0579 -> 0.052
@@ -65,10 +62,9 @@ CHECK_TASKS = ("roller",)
 PLANNING_F_PLAIN = ("rope",)
 SEEN_STATES = 4  # training states in dense_seen.h5, for multi-state tasks
 PUSHES = 600  # sparse samples of every task, as in the seed
-# Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at
-# 8,000 dense rows each (the same 40,000 samples per row as 4 x 10,000), and 20,000 states rendered without
-# pushes, from which the autoencoder and F's own encoder learn to read a state (docs/results.md, "Image-only
-# states for the encoders": F's heading error on roller 26% -> 22% of no-move's; rope's read-out 7.5 -> 2.2 cm).
+# Multi-state tasks, the full run: 10 held-out states as the seed's authors used (4 made a noisy figure), at 8,000
+# dense rows each (40,000 samples per row, as 4 x 10,000), and 20,000 states rendered without pushes, from which the
+# encoders learn to read a state (docs/results.md, "Image-only states": roller F heading 26% -> 22% of no-move's).
 MULTI = {"test_states": 10, "dense_n": 8_000, "image_states": 20_000}
 
 
@@ -88,9 +84,8 @@ class Stopped(Exception):
 class Log:
     """Runs commands, records each one's command line, wall time and exit code in reproduce.json.
 
-    Steps run in threads (`--jobs`). The first one that fails prints its error at once, stops the steps
-    running beside it (a fit resumes from its last checkpoint on the next run) and keeps new ones from
-    starting; main() then exits with that error."""
+    Steps run in threads (`--jobs`). The first one that fails prints its error at once, stops the steps running
+    beside it (a fit resumes from its last checkpoint on the next run) and keeps new ones from starting."""
 
     def __init__(self, out: Path, settings: dict):
         self.path = out / "reproduce.json"
@@ -257,9 +252,9 @@ def evaluate(log: Log, data: Path, task: str, run: Path, cfg: dict, threads: int
                                                   "--max-actions", str(cfg["resim_actions"])], threads_env(threads))
 
 
-def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: int) -> list[Path]:
-    """The planning evaluation of one task's runs (specs/evaluation.md, section 8), when an ndiv run
-    ranks its references; skipped when newer than every eval.json and ranked as F_CURRENT, PLANNING_F_PLAIN ask."""
+def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: int, goals: int | None) -> list[Path]:
+    """One task's planning evaluation (specs/evaluation.md, section 8) when an ndiv run ranks its references; skipped
+    when newer than every eval.json and ranked as F_CURRENT, PLANNING_F_PLAIN and `goals` (None: the default) ask."""
     if not any(r[2] == "ndiv" for r in task_runs):
         return []
     task, plain = task_runs[0][0], task_runs[0][0] in PLANNING_F_PLAIN
@@ -267,10 +262,12 @@ def planning(log: Log, out: Path, data: Path, task_runs: list[tuple], threads: i
     evals = [r[1] / "eval.json" for r in task_runs]
     saved = json.loads(path.read_text()) if path.exists() else {}
     if not (saved and all(e.exists() and e.stat().st_mtime < path.stat().st_mtime for e in evals)
-            and (saved.get("f_current", "read"), saved.get("f_plain", False)) == (current_of(task), plain)):
+            and (saved.get("f_current", "read"), saved.get("f_plain", False)) == (current_of(task), plain)
+            and goals in (None, saved.get("goals_per_state"))):
         path.parent.mkdir(parents=True, exist_ok=True)
         argv = ["--dense", str(data / "dense.h5"), "--runs", *[str(r[1]) for r in task_runs], "--f-current",
-                current_of(task), *(["--f-plain"] if plain else []), "--out", str(path)]
+                current_of(task), *(["--f-plain"] if plain else []), *(["--goals", str(goals)] if goals else []),
+                "--out", str(path)]
         log.run(f"planning {task}", [sys.executable, str(HERE / "evaluate_planning.py"), *argv], threads_env(threads))
     return [path]
 
@@ -312,7 +309,8 @@ def run_all(args, cfg: dict, log: Log, out: Path, tasks: list[str], methods: lis
             left[r[0]] -= 1
             last = left[r[0]] == 0
         if last and cfg["planning"]:  # the task's last run: its planning evaluation, beside the next task's fits
-            plans[r[0]] = planning(log, out, folders[r[0]], [q for q in runs if q[0] == r[0]], threads)
+            plans[r[0]] = planning(log, out, folders[r[0]], [q for q in runs if q[0] == r[0]], threads,
+                                   cfg.get("planning_goals"))
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(fit_and_evaluate, runs))
@@ -338,12 +336,14 @@ def main(argv=None) -> int:
                                                    "spread over them (default: the task's, 32)")
     parser.add_argument("--planning", action=argparse.BooleanOptionalAction, default=None,
                         help="the planning evaluation of every task (default: on, off with --quick)")
+    parser.add_argument("--planning-goals", type=int, help="goals per test state there (default: 20; ball 200)")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="fits in parallel")
     args = parser.parse_args(argv)
     if args.states is not None and args.states < 1:
         sys.exit(f"reproduce: error: --states takes a positive count, got {args.states}")
     cfg = dict(QUICK if args.quick else FULL, dense_n_set=args.dense_n is not None)
-    for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval", "states", "planning"):
+    for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval", "states", "planning",
+                "planning_goals"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
     out = args.out or Path("runs") / ("reproduce-quick" if args.quick else "reproduce")  # runs/ is git-ignored

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--quick", "--out", str(tmp_path),
             "--methods", "gan,ndiv", "--seeds", "0", "--steps", "15", "--ae-steps", "5", "--dense-n", "600",
-            "--n-eval", "300", "--jobs", "1", "--planning"]
+            "--n-eval", "300", "--jobs", "1", "--planning", "--planning-goals", "10"]
     done = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     log = json.loads((tmp_path / "reproduce.json").read_text())
@@ -26,6 +26,7 @@ def test_reproduce_runs_every_stage_and_resumes(tmp_path):
     assert "planning ball" in labels and "# Planning" in (tmp_path / "report" / "table1.md").read_text()
     planning = json.loads((tmp_path / "report" / "table1.json").read_text())["planning"]["ball"]
     assert set(planning["rows"]) == {"gan", "ndiv", "gan+search", "ndiv+search", "random", "replay", "oracle"}
+    assert json.loads((tmp_path / "planning" / "planning-ball.json").read_text())["goals_per_state"] == 10
     # a second call finds everything done: no generate, fit work or evaluation is repeated
     again = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
@@ -170,22 +171,25 @@ def test_ropes_planning_ranks_with_f_on_the_push_alone_and_is_redone_when_ranked
             out.write_text(json.dumps({"f_current": current, "f_plain": "--f-plain" in argv}))
 
     assert rep.PLANNING_F_PLAIN == ("rope",)
-    (path,) = rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    (path,) = rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1, None)
     assert "--f-plain" in calls[0] and calls[0][calls[0].index("--f-current") + 1] == "fitted"
     calls.clear()
-    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1, None)
     assert calls == []  # newer than the evaluations and ranked as asked: kept
     path.write_text(json.dumps({"f_current": "fitted", "f_plain": False}))  # ranked with the four images' mean
-    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1, None)
     assert len(calls) == 1 and "--f-plain" in calls[0]
     path.write_text(json.dumps({"f_plain": True}))  # F reading the rope off the image (f_current "read")
-    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1)
+    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1, None)
     assert len(calls) == 2 and calls[1][calls[1].index("--f-current") + 1] == "fitted"
     (tmp_path / "roller-ndiv-s0").mkdir()
     (tmp_path / "roller-ndiv-s0" / "eval.json").write_text("{}")
     calls.clear()
-    rep.planning(Capture(), tmp_path, data, [("roller", tmp_path / "roller-ndiv-s0", "ndiv", 0)], 1)
+    rep.planning(Capture(), tmp_path, data, [("roller", tmp_path / "roller-ndiv-s0", "ndiv", 0)], 1, None)
     assert len(calls) == 1 and "--f-plain" not in calls[0]
+    calls.clear()  # --planning-goals: passed on, and a file of another count is redone
+    rep.planning(Capture(), tmp_path, data, [("rope", run, "ndiv", 0)], 1, 10)
+    assert len(calls) == 1 and calls[0][calls[0].index("--goals") + 1] == "10"
 
 
 def test_the_training_states_curve_prints_each_ms_learned_rows_their_check_rows_and_train(tmp_path, capsys):
