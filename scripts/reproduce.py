@@ -43,9 +43,8 @@ FULL = {"tasks": "ball,rope,roller", "methods": "vae,gan,ndiv", "seeds": "0,1,2"
 # The full run's extra rows, per task, when --methods is not given: ndiv+codes on ball only. Its rope and roller
 # presets are not tuned (no conditioning noise; on data without image-only states it was below ndiv on every
 # claim metric, docs/results.md), and their 6 fits would take the run past 3 hours; `--methods` adds them.
-# The quick run (make demo): ball, one seed, every row from its preset at 5,700 steps (6,000 with the
-# autoencoder's), and where
-# scripts/quick/TASK-ROW.toml exists that file over the preset (what a short fit needs, with its figures).
+# The quick run (make demo): ball, one seed, every row from its preset at 5,700 steps (6,000 with the autoencoder's),
+# and where scripts/quick/TASK-ROW.toml exists that file over the preset (what a short fit needs, with its figures).
 # ndiv first: the longest fit starts at once, the two baselines share the other core.
 QUICK = {"tasks": "ball", "methods": "ndiv,vae,gan", "seeds": "0", "dense_n": 10_000, "n_eval": None,
          "steps": 5700, "ae_steps": None, "resim_actions": 500, "presets": True, "quick_configs": True,
@@ -339,8 +338,9 @@ def main(argv=None) -> int:
     parser.add_argument("--planning-goals", type=int, help="goals per test state there (default: 20; ball 200)")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="fits in parallel")
     args = parser.parse_args(argv)
-    if args.states is not None and args.states < 1:
-        sys.exit(f"reproduce: error: --states takes a positive count, got {args.states}")
+    for name in ("states", "planning_goals"):  # counts: one error line before anything runs
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            sys.exit(f"reproduce: error: --{name.replace('_', '-')} takes a positive count, got {getattr(args, name)}")
     cfg = dict(QUICK if args.quick else FULL, dense_n_set=args.dense_n is not None)
     for key in ("tasks", "methods", "seeds", "steps", "ae_steps", "dense_n", "n_eval", "states", "planning",
                 "planning_goals"):

@@ -255,6 +255,16 @@ def test_reproduce_exits_with_one_error_line_when_a_step_fails(tmp_path):
     assert "Traceback" not in done.stderr
 
 
+def test_a_count_below_one_is_one_error_line_before_anything_runs(tmp_path):
+    for option in ("--states", "--planning-goals"):
+        argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--quick", "--out", str(tmp_path / "out"),
+                option, "0"]
+        done = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
+        assert done.returncode != 0 and done.stderr.strip().splitlines() == [
+            f"reproduce: error: {option} takes a positive count, got 0"], done.stderr
+        assert not (tmp_path / "out").exists()
+
+
 def test_rope_and_roller_baselines_take_the_f_of_their_seeds_ndiv_run_and_ball_trains_its_own(tmp_path):
     rep = load_script("reproduce")
     runs = rep.planned_runs(tmp_path, ["ball", "rope", "roller"], rep.FULL["methods"].split(","), [0, 1],
