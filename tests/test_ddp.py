@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import hashlib
 import multiprocessing
-import os
 import signal
 import threading
 import time
@@ -76,7 +75,8 @@ def test_a_second_interrupt_while_ranks_stop_kills_them_at_once():
     rank.start()
     try:
         assert ready.wait(60)
-        threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+        # the Ctrl-C lands on another thread than the one waiting, as the kernel may deliver it: the hardest case
+        threading.Timer(1.0, lambda: signal.pthread_kill(threading.get_ident(), signal.SIGINT)).start()
         began, escaped = time.monotonic(), False
         try:
             ddp._stop([rank], grace=120.0)

@@ -145,9 +145,9 @@ def _stop(processes, grace: float = 10.0) -> None:
         if p.is_alive():
             p.terminate()
     deadline = time.monotonic() + grace
-    try:
-        for p in processes:
-            p.join(max(0.0, deadline - time.monotonic()))
+    try:  # in short slices: the kernel may hand a Ctrl-C to another thread, which does not wake a long join
+        while any(p.is_alive() for p in processes) and time.monotonic() < deadline:
+            time.sleep(0.05)
     except KeyboardInterrupt:
         pass
     for p in processes:
