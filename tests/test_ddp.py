@@ -73,6 +73,7 @@ def test_a_second_interrupt_while_ranks_stop_kills_them_at_once():
     ready = mp.Event()
     rank = mp.Process(target=_deaf_to_sigterm, args=(ready,))
     rank.start()
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)  # a background job inherits SIG_IGN
     try:
         assert ready.wait(60)
         # the Ctrl-C lands on another thread than the one waiting, as the kernel may deliver it: the hardest case
@@ -85,6 +86,7 @@ def test_a_second_interrupt_while_ranks_stop_kills_them_at_once():
         assert not escaped and not rank.is_alive() and rank.exitcode == -signal.SIGKILL
         assert time.monotonic() - began < 30
     finally:
+        signal.signal(signal.SIGINT, inherited)
         if rank.is_alive():
             rank.kill()
             rank.join()
