@@ -8,8 +8,8 @@ and re-simulated, beside `train` itself and, with --runs, each run's own row.
 h sets how far past the training actions the estimate reaches. The noise is in the normalised box
 [-1, 1]^A (angles wrapped, the other dims clipped to the box); the estimate never sees the hidden set.
 Every h is drawn 3 times (seeds 0, 1, 2) and the 3 scores averaged. One more h is the one the training
-data alone picks: of H_GRID, the one under which the sparse file's validation actions are likeliest
-(marked `(val)`). One diagnostic row reads the hidden set, to show what the right shape buys from the
+actions alone pick, the `smoothed` reference row's (evaluation/smoothing.py: of its grid, the h under
+which each training action, left out in turn, is likeliest), marked `(picked)`. One diagnostic row reads the hidden set, to show what the right shape buys from the
 same actions (rope and roller, whose cells are boxes): `boxes` labels each training action by its cell
 and draws uniformly in the smallest box around each cell's actions, a cell chosen in proportion to its
 count. No row of the tables assumes that shape. Every row is scored by evaluation/scoring.py (JSD, SW,
@@ -29,46 +29,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ndiv_data import outcomes  # noqa: E402
-from ndiv_data.io.reader import NdivDataset  # noqa: E402
 from ndiv_data.tasks import get_task  # noqa: E402
+from ndiv_train.evaluation import smoothing  # noqa: E402
 from ndiv_train.evaluation.references import load_train  # noqa: E402
 from ndiv_train.evaluation.scoring import score_actions  # noqa: E402
 from ndiv_train.evaluation.truth import load_truth  # noqa: E402
 
 KEYS = ("jsd", "sw", "validity", "coverage", "outcome_validity")
 DRAWS = 3
-H_GRID = (0.003, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 0.07, 0.1, 0.12, 0.15, 0.2, 0.3)  # the likelihood's choices
-
-
-def likelihood_h(sparse: Path, grid=H_GRID) -> tuple[float, dict]:
-    """The kernel std of the grid with the highest mean log-likelihood of the sparse file's validation
-    actions under the estimate of its training actions (normalised box, as the rows draw it): the
-    bandwidth the training data alone would pick. Returns (h, {h: log-likelihood})."""
-    from scipy.special import logsumexp
-    with NdivDataset(sparse) as ds:
-        a = ds.normalize_action(ds.array("action")).astype(np.float64)
-        x, y = a[ds.split("train")], a[ds.split("val")]
-    d2 = ((y[:, None, :] - x[None]) ** 2).sum(-1)
-    ll = {h: float(np.mean(logsumexp(-d2 / (2 * h * h), axis=1) - np.log(len(x))
-                           - x.shape[1] * np.log(np.sqrt(2 * np.pi) * h))) for h in grid}
-    return max(ll, key=ll.get), ll
-
-
-def periodic_dims(truth) -> np.ndarray:
-    """(A,) bool: the action dims that wrap (angles), from the first state's hidden set (none on ball's sectors)."""
-    region = truth.states[0].region
-    return np.asarray(getattr(region, "period", np.zeros(len(truth.low))), np.float64) > 0
-
-
-def into_box(a: np.ndarray, periodic: np.ndarray) -> np.ndarray:
-    """Normalised actions with the periodic dims wrapped into [-1, 1) and the others clipped to [-1, 1]."""
-    return np.where(periodic, np.mod(a + 1.0, 2.0) - 1.0, np.clip(a, -1.0, 1.0))
-
-
-def jittered(pool: np.ndarray, h: float, n: int, periodic: np.ndarray, rng) -> np.ndarray:
-    """n draws of the kernel density estimate of `pool` (m, A) with a Gaussian kernel of std h."""
-    picked = pool[rng.integers(0, len(pool), n)]
-    return into_box(picked + h * rng.standard_normal(picked.shape), periodic)
 
 
 def boxes(pool: np.ndarray, state, truth, n: int, periodic: np.ndarray, rng) -> np.ndarray:
@@ -84,7 +52,7 @@ def boxes(pool: np.ndarray, state, truth, n: int, periodic: np.ndarray, rng) -> 
         shifted = np.where(periodic, low_n[k] + np.mod(mine - low_n[k], 2.0), mine)
         lo, hi = shifted.min(0), shifted.max(0)
         out.append(lo + (hi - lo) * rng.random((c, pool.shape[1])))
-    return into_box(rng.permutation(np.concatenate(out)), periodic)
+    return smoothing.into_box(rng.permutation(np.concatenate(out)), periodic)
 
 
 def run_samples(run, state, n: int, seed: int) -> np.ndarray:
@@ -111,10 +79,9 @@ def main() -> None:
     truth = load_truth(args.dense, n=args.n, max_states=args.states)
     task = get_task(truth.task, **truth.sim_params)
     train = load_train(args.sparse, truth)
-    periodic = periodic_dims(truth)
-    h_val, ll = likelihood_h(args.sparse)
-    print("validation log-likelihood by h: " + ", ".join(f"{h:g} {v:.2f}" for h, v in ll.items())
-          + f"; chosen {h_val:g}", file=sys.stderr)
+    periodic = smoothing.periodic_dims(truth.states[0].region, len(truth.low))
+    h_val = train.kernel_std  # the `smoothed` reference row's (evaluation/smoothing.py)
+    print(f"kernel std picked by the training actions, each left out: {h_val:g}", file=sys.stderr)
     stds = sorted({float(x) for x in args.h.split(",")} | {h_val})
     runs = {}
     if args.runs:
@@ -125,8 +92,8 @@ def main() -> None:
         pool = train.for_state(state.row)[0]
         rows = {"train": [pool]}
         for h in stds:
-            rows[f"train + N(0, {h:g})" + (" (val)" if h == h_val else "")] = [jittered(pool, h, args.n, periodic, np.random.default_rng([d, s]))
-                                            for d in range(DRAWS)]
+            rows[f"train + N(0, {h:g})" + (" (picked)" if h == h_val else "")] = [
+                smoothing.smoothed(pool, h, args.n, periodic, np.random.default_rng([d, s])) for d in range(DRAWS)]
         if hasattr(state.region, "low"):  # a boxes family (rope, roller); ball's sectors are not boxes
             rows["boxes (hidden set)"] = [boxes(pool, state, truth, args.n, periodic, np.random.default_rng([d, s]))
                                           for d in range(DRAWS)]
@@ -141,8 +108,7 @@ def main() -> None:
     print(f"{'row':<28}" + "".join(f"{k:>18}" for k in KEYS))
     for row, m in mean.items():
         print(f"{row:<34}" + "".join(f"{m[k]:>18.4f}" for k in KEYS))
-    print(json.dumps({"dense": str(args.dense), "n": args.n, "resim": args.resim, "h_val": h_val,
-                      "likelihood": {str(h): v for h, v in ll.items()}, "mean": mean}))
+    print(json.dumps({"dense": str(args.dense), "n": args.n, "resim": args.resim, "h_val": h_val, "mean": mean}))
 
 
 if __name__ == "__main__":

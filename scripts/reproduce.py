@@ -368,9 +368,8 @@ def main(argv=None) -> int:
 
 
 def verdict(table: dict, task: str, cfg: dict) -> list[str]:
-    """Three lines on the quick run's table: ndiv's modes and validity against the baselines', the
-    comparisons on JSD, SW and coverage with the `train` replay reference beside them, and where the
-    full-length results are."""
+    """Three lines on the quick run's table: ndiv's modes and validity against the baselines', the comparisons
+    on JSD, SW and coverage with the `train` and `smoothed` replays beside them, and where the full results are."""
     rows = table[task]
     names = {"ndiv": "ndiv", "vae": "cVAE", "gan": "cGAN"}
     present = [m for m in names if m in rows]
@@ -384,12 +383,13 @@ def verdict(table: dict, task: str, cfg: dict) -> list[str]:
     lines = ["verdict: " + "; ".join(f"{names[m]} {modes(m)}" for m in present)]
     better = {"jsd": lambda a, b: a < b, "sw": lambda a, b: a < b, "coverage": lambda a, b: a > b}
     ahead = [k for k, wins in better.items() if all(wins(mean("ndiv", k), mean(m, k)) for m in present if m != "ndiv")]
-    shown = present + (["train"] if "train" in rows else [])
+    refs = {r: f"{r} replay" for r in ("train", "smoothed") if r in rows}
+    shown = present + list(refs)
     cells = ", ".join(f"{k} " + " / ".join(f"{mean(m, k):.3f}" for m in shown) for k in better)
-    replay = [k for k in better if "train" in rows and better[k](mean("ndiv", k), mean("train", k))]
-    lines.append(f"         {cells} ({' / '.join(names.get(m, 'train replay') for m in shown)}): ndiv is ahead of "
-                 f"both baselines on {', '.join(ahead) or 'none of them'}"
-                 + (f"; of the train replay on {', '.join(replay) or 'none of them'}" if "train" in rows else ""))
+    beaten = "".join(f"; of the {name} on " + (", ".join(k for k in better if better[k](mean("ndiv", k), mean(r, k)))
+                                               or "none of them") for r, name in refs.items())
+    lines.append(f"         {cells} ({' / '.join({**names, **refs}[m] for m in shown)}): ndiv is ahead of "
+                 f"both baselines on {', '.join(ahead) or 'none of them'}{beaten}")
     steps = f"{cfg['steps']}-step fits" if cfg["steps"] else "the presets' fits"
     lines.append(f"         {steps} of seed(s) {cfg['seeds']}, one task; the full results (3 seeds, ball, rope and "
                  "roller, against the strongest reference rows): docs/results.md")

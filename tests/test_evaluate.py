@@ -65,7 +65,10 @@ def test_rows_rank_as_their_construction_says(ball):
     samplers = {"perfect": RegionSampler(truth), "collapsed": CollapsedSampler(truth)}
     result, samples = evaluate.evaluate(truth, train, samplers, {"method": "test"}, seed=0)
     rows = result["rows"]
-    assert set(rows) == {"perfect", "collapsed", "oracle", "train", "gaussian", "uniform"}
+    assert set(rows) == {"perfect", "collapsed", "oracle", "train", "smoothed", "gaussian", "uniform"}
+    # the smoothed replay reaches past the training actions: more of the truth covered, a little less valid
+    assert rows["smoothed"]["coverage"] > rows["train"]["coverage"] and 0.5 < rows["smoothed"]["validity"] < 1.0
+    assert rows["smoothed"]["next_jsd"] is None and train.kernel_std > 0
     for name in ("perfect", "oracle"):
         assert rows[name]["validity"] == 1.0 and rows[name]["modes"] == 1.0
         assert rows[name]["jsd"] < 0.5 * rows["gaussian"]["jsd"]
@@ -89,7 +92,7 @@ def test_eval_json_round_trip_and_errors(ball, tmp_path):
     back = evaluate.read_eval(tmp_path)
     assert back["rows"] == json.loads(path.read_text())["rows"] and back["task"] == "ball"
     assert evaluate.samples_path(path).exists()
-    assert len(evaluate.summary_lines(back)) == 1 + 4
+    assert len(evaluate.summary_lines(back)) == 1 + len(references.REFERENCES)
     with pytest.raises(DatasetError, match="dense file"):
         load_truth(out / "sparse.h5")
     with pytest.raises(DatasetError, match="out of range"):

@@ -1,4 +1,4 @@
-"""benchmarks/probe_smoothing.py: the smoothed replay wraps angles, and `boxes` draws only inside the cells."""
+"""benchmarks/probe_smoothing.py: `boxes` draws only inside the hidden cells, in proportion, across the angle wrap."""
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -35,15 +35,3 @@ def test_boxes_draws_inside_the_cells_in_proportion_even_across_the_angle_wrap()
     angles = truth.denormalize(drawn)[labels == 0, 1]
     assert (angles > 2.8).any() and (angles < -2.7).any()  # both sides of the wrap, nothing between
     assert not ((angles > -2.6) & (angles < 2.8)).any()
-
-
-def test_the_smoothed_replay_wraps_angles_and_clips_the_rest_to_the_box():
-    pool = np.array([[0.999, 0.999], [-0.999, -0.999]])
-    periodic = np.array([False, True])
-    drawn = probe.jittered(pool, 0.05, 4000, periodic, np.random.default_rng(1))
-    assert (drawn >= -1).all() and (drawn[:, 0] <= 1).all() and (drawn[:, 1] < 1).all()
-    assert np.mean(drawn[:, 0] == 1.0) > 0.2  # clipped onto the face
-    near = np.minimum(np.abs(drawn[:, 1] - 0.999), np.abs(drawn[:, 1] + 0.999))
-    assert np.quantile(np.minimum(near, 2 - near), 0.99) < 0.2  # wrapped, never carried across the box
-    assert np.allclose(probe.jittered(pool, 0.0, 3, periodic, np.random.default_rng(2)),  # h = 0: `train` resampled
-                       pool[np.random.default_rng(2).integers(0, 2, 3)], rtol=0, atol=1e-12)

@@ -50,7 +50,7 @@ def test_aggregate_is_mean_and_sample_std_over_seeds(evals):
     loaded = report.find_evals([p.parent for p in paths])  # run folders work as well as files
     table = report.aggregate(loaded)
     rows = table["ball"]
-    assert list(rows) == ["vae", "gan", "ndiv", "oracle", "train", "gaussian", "uniform"]
+    assert list(rows) == ["vae", "gan", "ndiv", "oracle", "train", "smoothed", "gaussian", "uniform"]
     jsd = [json.loads(p.read_text())["rows"]["ndiv"]["jsd"] for p in paths if "ndiv" in p.parent.name]
     assert rows["ndiv"]["jsd"]["mean"] == pytest.approx(np.mean(jsd))
     assert rows["ndiv"]["jsd"]["std"] == pytest.approx(np.std(jsd, ddof=1))
@@ -122,7 +122,8 @@ def test_claims_compare_ndiv_with_the_strongest_row_on_each_metric():
                 out.setdefault(row, {})[key] = {"mean": v}
         return out
 
-    table = rows(jsd=dict(vae=0.30, gan=0.20, ndiv=0.25, train=0.10), sw=dict(vae=0.1, gan=0.3, ndiv=0.05, train=0.06),
+    table = rows(jsd=dict(vae=0.30, gan=0.20, ndiv=0.25, train=0.10, smoothed=0.08),
+                 sw=dict(vae=0.1, gan=0.3, ndiv=0.05, train=0.06, smoothed=0.07),
                  coverage=dict(vae=0.3, gan=0.1, ndiv=0.5, train=0.2), validity=dict(vae=0.7, gan=0.4, ndiv=0.6),
                  outcome_validity=dict(vae=0.5, gan=0.4, ndiv=0.76, train=0.8),
                  fwd_pos_cm=dict(ndiv=2.0), nomove_pos_cm=dict(ndiv=8.0), fwd_angle_deg=dict(ndiv=3.0),
@@ -131,6 +132,9 @@ def test_claims_compare_ndiv_with_the_strongest_row_on_each_metric():
     assert "ndiv does NOT beat the best baseline (gan) on JSD (action) (0.250 vs 0.200)" in lines  # beats the cVAE only
     assert "ndiv beats the best baseline (vae) on SW (action) (0.050 vs 0.100)" in lines
     assert "ndiv does NOT beat the best baseline (vae) on validity (0.600 vs 0.700)" in lines  # beats the cGAN only
+    assert "ndiv does NOT beat the smoothed replay on JSD (action) (0.250 vs 0.080)" in lines
+    assert "ndiv beats the smoothed replay on SW (action) (0.050 vs 0.070)" in lines
+    assert not any("smoothed replay on coverage" in line for line in lines)  # no smoothed row there: no claim
     assert "ndiv does NOT beat the train replay on JSD (action) (0.250 vs 0.100)" in lines
     assert "ndiv beats the train replay on SW (action) (0.050 vs 0.060)" in lines
     assert "ndiv outcome validity is within 0.05 of the train replay's (0.760 vs 0.800)" in lines

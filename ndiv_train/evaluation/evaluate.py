@@ -50,13 +50,13 @@ def _row_samples(name, sampler, state, n, rng, refs):
 def evaluate_samplers(truth: Truth, train: TrainSamples, samplers: dict, seed: int = 0,
                       progress=None) -> tuple[dict, dict]:
     """({"rows": metric means over states, "per_state": per-state scores}, samples) of the method rows in
-    `samplers` plus the four references; `samples` holds the kept actions and next states per row and state."""
+    `samplers` plus the five references; `samples` holds the kept actions and next states per row and state."""
     rng = np.random.default_rng(seed)
     names = list(samplers) + list(REFERENCES)
     per_state = {name: [] for name in names}
     samples = {}
     for state in truth.states:
-        refs = reference_samples(state, train, truth.n, rng)
+        refs = reference_samples(state, train, truth.n, rng, np.random.default_rng((seed, state.row)))
         keep = rng.permutation(truth.n)[:KEEP_SAMPLES]
         samples[f"truth/{state.row}/actions"] = truth.denormalize(state.actions[keep])
         samples[f"truth/{state.row}/next"] = state.next_states[keep]

@@ -1,8 +1,9 @@
-"""The reference rows of every table (specs/evaluation.md, section 4): oracle, train, gaussian, uniform.
+"""The reference rows of every table (specs/evaluation.md, section 4): oracle, train, smoothed, gaussian,
+uniform.
 
-`oracle` is the dense file's second half of rows; `train`, `gaussian` and `uniform` come from the
-sparse file's training split. On a seen-states file (dense_seen.h5, `state_set = "seen"`) the test
-states are training states, and `train`/`gaussian` use each state's own training actions.
+`oracle` is the dense file's second half of rows; `train`, `smoothed` (evaluation/smoothing.py),
+`gaussian` and `uniform` come from the sparse file's training split. On a seen-states file (dense_seen.h5, `state_set = "seen"`) the test
+states are training states, and `train`, `smoothed` and `gaussian` use each state's own training actions.
 Pure NumPy/h5py (no torch, no Warp).
 """
 from __future__ import annotations
@@ -15,9 +16,10 @@ from ndiv_data.errors import DatasetError
 from ndiv_data.io.pairing import check_pair
 from ndiv_data.io.reader import NdivDataset
 from ndiv_data.io.verify import verified_info
+from ndiv_train.evaluation import smoothing
 from ndiv_train.evaluation.truth import StateTruth, Truth
 
-REFERENCES = ("oracle", "train", "gaussian", "uniform")
+REFERENCES = ("oracle", "train", "smoothed", "gaussian", "uniform")
 MIN_STATE_ACTIONS = 2  # a state's own Gaussian reference needs a covariance
 
 
@@ -26,11 +28,13 @@ class TrainSamples:
     """The sparse file's training-split actions (normalised) and, for a fixed-state task, next states.
 
     `per_state` (seen-states files): test-state row -> that state's own (actions, next states).
+    `kernel_std`: the `smoothed` row's, picked on the pooled training actions (0: `train` resampled).
     """
 
     actions: np.ndarray
     next_states: np.ndarray | None
     per_state: dict | None = None
+    kernel_std: float = 0.0
 
     def for_state(self, row: int) -> tuple[np.ndarray, np.ndarray | None]:
         return self.per_state[row] if self.per_state is not None else (self.actions, self.next_states)
@@ -77,10 +81,11 @@ def load_train(sparse_path, truth: Truth) -> TrainSamples:
         fixed = ds.info.num_states == 1 and len(truth.states) == 1 and np.allclose(
             ds.array("states/state")[0], truth.states[0].state)
         next_states = ds.array("next_state")[train].astype(np.float64) if fixed else None
+        h = smoothing.pick_std(actions)
         if not truth.seen:
-            return TrainSamples(actions, next_states)
+            return TrainSamples(actions, next_states, kernel_std=h)
         check_seen_source(ds, truth)
-        return TrainSamples(actions, next_states, seen_samples(ds, train, truth))
+        return TrainSamples(actions, next_states, seen_samples(ds, train, truth), kernel_std=h)
 
 
 def check_generated_together(sparse_path, truth: Truth) -> None:
@@ -97,18 +102,22 @@ def check_seen_sparse(sparse_path, truth: Truth) -> None:
         check_seen_source(ds, truth)
 
 
-def reference_samples(state: StateTruth, train: TrainSamples, n: int, rng: np.random.Generator) -> dict:
-    """name -> (normalised actions, next states or None) for the four reference rows.
+def reference_samples(state: StateTruth, train: TrainSamples, n: int, rng: np.random.Generator,
+                      smooth_rng: np.random.Generator) -> dict:
+    """name -> (normalised actions, next states or None) for the five reference rows.
 
-    `train` and the Gaussian fitted to it: the pooled training actions, or on a seen-states file the
-    state's own.
+    `train`, its smoothed replay and the Gaussian fitted to it: the pooled training actions, or on a
+    seen-states file the state's own. `smoothed` draws from `smooth_rng`, so adding it left every other
+    row's draws as they were.
     """
     actions, next_states = train.for_state(state.row)
     dim = actions.shape[1]
     mean, cov = actions.mean(0), np.atleast_2d(np.cov(actions, rowvar=False))
+    periodic = smoothing.periodic_dims(state.region, dim)
     return {
         "oracle": (state.oracle_actions, state.oracle_next),
         "train": (actions, next_states),
+        "smoothed": (smoothing.smoothed(actions, train.kernel_std, n, periodic, smooth_rng), None),
         "gaussian": (rng.multivariate_normal(mean, cov, size=n), None),
         "uniform": (rng.uniform(-1.0, 1.0, size=(n, dim)), None),
     }

@@ -33,6 +33,7 @@ GROUPS = (("As in the seed", SEED_KEYS),
           ("Forward model in physical units (each row's own actions, re-simulated)", FORWARD_KEYS))
 CLAIM_KEYS = ("jsd", "sw", "coverage", "validity", "outcome_validity")  # ndiv against the best baseline on each
 REPLAY = "train"  # the training actions replayed: the reference a state-blind learner could copy
+SMOOTHED = "smoothed"  # the same with Gaussian noise: a kernel density estimate (specs, section 4)
 SEEN = "seen"  # the eval JSON's state_set of a seen-states evaluation
 SEEN_HEADING = "{task} — seen states (training states)"
 
@@ -101,8 +102,9 @@ def _beats(metric, a: float, b: float) -> bool:
 
 def claims(rows: dict) -> list[str]:
     """The claims, checked on the means, each against the strongest other row: ndiv against the BEST
-    baseline on each metric, against the `train` replay row (JSD, SW; outcome validity within 0.05;
-    coverage at least twice), and the forward model against no-move (at most a quarter of its error)."""
+    baseline on each metric, against the `smoothed` replay on each, against the `train` replay row (JSD,
+    SW; outcome validity within 0.05; coverage at least twice), and the forward model against no-move (at
+    most a quarter of its error)."""
     if not all(m in rows for m in METHOD_ORDER):
         return []
     lines = []
@@ -115,6 +117,11 @@ def claims(rows: dict) -> list[str]:
         best = max(others, key=lambda m: others[m] if metric.higher_is_better else -others[m])
         lines.append(f"ndiv {'beats' if _beats(metric, nd, others[best]) else 'does NOT beat'} the best baseline "
                      f"({best}) on {metric.label} ({nd:.3f} vs {others[best]:.3f})")
+    for key in CLAIM_KEYS:  # the smoothed replay: the strongest reference on the metrics that see shape
+        metric, nd, ref = METRIC_BY_KEY[key], _mean(rows, "ndiv", key), _mean(rows, SMOOTHED, key)
+        if nd is not None and ref is not None:
+            lines.append(f"ndiv {'beats' if _beats(metric, nd, ref) else 'does NOT beat'} the smoothed replay on "
+                         f"{metric.label} ({nd:.3f} vs {ref:.3f})")
     replay = {k: _mean(rows, REPLAY, k) for k in ("jsd", "sw", "coverage", "outcome_validity")}
     for key in ("jsd", "sw"):
         nd = _mean(rows, "ndiv", key)
