@@ -27,6 +27,7 @@ def test_the_pick_follows_the_data_spread():
         x = np.random.default_rng(seed).standard_normal((500, 1))
         assert smoothing.pick_std(0.02 * x) in (0.005, 0.0075)
         assert smoothing.pick_std(0.2 * x) in (0.05, 0.07, 0.1)
+    assert smoothing.pick_std(np.zeros((1, 2))) == smoothing.GRID[0]  # nothing to leave out
 
 
 def test_draws_are_a_pooled_action_plus_the_kernel_noise_wrapped_into_the_box():
@@ -39,3 +40,13 @@ def test_draws_are_a_pooled_action_plus_the_kernel_noise_wrapped_into_the_box():
     assert np.allclose(drawn[:, 1], np.mod(raw[:, 1] + 1, 2) - 1, rtol=0, atol=1e-12)  # the angle wraps
     assert (drawn[:, 1] < 1).all() and (drawn[:, 1] >= -1).all() and (drawn[:, 0] == 1.0).mean() > 0.2
     assert (smoothing.periodic_dims(object(), 2) == [False, False]).all()  # a family without a period
+
+
+def test_past_max_queries_an_even_subset_is_scored_against_every_action(monkeypatch):
+    train = np.random.default_rng(4).uniform(-1, 1, (40, 2))
+    full = smoothing.log_likelihoods(train, grid=(0.2,))[0.2]
+    monkeypatch.setattr(smoothing, "CHUNK", 3)  # blocks of 3 queries give the same sums
+    assert np.isclose(smoothing.log_likelihoods(train, grid=(0.2,))[0.2], full, rtol=1e-12)
+    monkeypatch.setattr(smoothing, "MAX_QUERIES", 5)  # actions 0, 10, 20, 29, 39, each against the 39 others
+    direct = np.mean([direct_log_likelihood(np.delete(train, i, 0), train[i:i + 1], 0.2) for i in (0, 10, 20, 29, 39)])
+    assert np.isclose(smoothing.log_likelihoods(train, grid=(0.2,))[0.2], direct, rtol=1e-9)

@@ -2,8 +2,9 @@
 uniform.
 
 `oracle` is the dense file's second half of rows; `train`, `smoothed` (evaluation/smoothing.py),
-`gaussian` and `uniform` come from the sparse file's training split. On a seen-states file (dense_seen.h5, `state_set = "seen"`) the test
-states are training states, and `train`, `smoothed` and `gaussian` use each state's own training actions.
+`gaussian` and `uniform` come from the sparse file's training split. On a seen-states file
+(dense_seen.h5, `state_set = "seen"`) the test states are training states, and `train`, `smoothed` and
+`gaussian` use each state's own training actions.
 Pure NumPy/h5py (no torch, no Warp).
 """
 from __future__ import annotations

@@ -13,22 +13,43 @@ from scipy.special import logsumexp
 
 # the kernel stds the pick chooses from (normalised box); Table 1's data picks 0.04 (ball), 0.05 (rope), 0.1 (roller)
 GRID = (0.003, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 0.07, 0.1, 0.12, 0.15, 0.2, 0.3)
+MAX_QUERIES = 1000  # actions scored for the pick (all of them up to this; a 600-sample file has 540)
+MAX_POOL = 20000  # actions the pick's estimate is made of (the row itself draws from all of them)
+CHUNK = 256  # queries per distance block: 256 x k doubles
 
 
 def log_likelihoods(train: np.ndarray, grid=GRID) -> dict:
     """{h: mean log-density of each training action (k, A) under the Gaussian kernel estimate (std h) of
     the others}: leave-one-out likelihood cross-validation. Scoring the 60 validation actions instead
     picked from a flatter, noisier curve (on 500 + 60 draws of N(0, 0.2^2): 0.015-0.03 where leaving one
-    out gave 0.07-0.1, and Silverman's rule 0.06)."""
+    out gave 0.07-0.1, and Silverman's rule 0.06). Past MAX_POOL actions the estimate is made of an evenly
+    spaced MAX_POOL of them (its h then a little wider than all of them would pick), and past MAX_QUERIES
+    an evenly spaced MAX_QUERIES of those are scored, in chunks: memory O(CHUNK MAX_POOL); 0.2 s for 540
+    actions here, 15 s for 100,000 (beside another job)."""
     x = np.asarray(train, np.float64)
-    d2 = ((x[:, None, :] - x[None]) ** 2).sum(-1)
-    np.fill_diagonal(d2, np.inf)
-    return {h: float(np.mean(logsumexp(-d2 / (2 * h * h), axis=1) - np.log(len(x) - 1)
-                             - x.shape[1] * np.log(np.sqrt(2 * np.pi) * h))) for h in grid}
+    x = x[evenly(len(x), MAX_POOL)]
+    queries = evenly(len(x), MAX_QUERIES)
+    total = {h: 0.0 for h in grid}
+    for i in range(0, len(queries), CHUNK):
+        q = queries[i:i + CHUNK]
+        d2 = ((x[q, None, :] - x[None]) ** 2).sum(-1)
+        d2[np.arange(len(q)), q] = np.inf  # each query left out of its own estimate
+        for h in grid:
+            total[h] += float(np.sum(logsumexp(-d2 / (2 * h * h), axis=1)))
+    const = lambda h: np.log(len(x) - 1) + x.shape[1] * np.log(np.sqrt(2 * np.pi) * h)  # noqa: E731
+    return {h: total[h] / len(queries) - const(h) for h in grid}
+
+
+def evenly(k: int, m: int) -> np.ndarray:
+    """min(k, m) indices spread evenly over range(k), first and last included."""
+    return np.unique(np.linspace(0, k - 1, min(k, m)).round().astype(int))
 
 
 def pick_std(train: np.ndarray, grid=GRID) -> float:
-    """The h of the grid under which the training actions, each left out in turn, are likeliest (the first of ties)."""
+    """The h of the grid under which the training actions, each left out in turn, are likeliest (the first of
+    ties; the grid's first h when there are fewer than two actions to leave out)."""
+    if len(train) < 2:
+        return grid[0]
     ll = log_likelihoods(train, grid)
     return max(ll, key=ll.get)
 
