@@ -100,12 +100,11 @@ def main() -> None:
         for name, run in runs.items():
             rows[name] = [run_samples(run, state, args.n, 1000 + s)]
         for row, draws in rows.items():
-            per_row.setdefault(row, []).append(
-                {k: float(np.mean([v[k] for v in [scored(task, state, truth, a, args.resim) for a in draws]]))
-                 for k in KEYS})
+            scores = [scored(task, state, truth, a, args.resim) for a in draws]
+            per_row.setdefault(row, []).append({k: float(np.mean([v[k] for v in scores])) for k in KEYS})
         print(f"  state {s}: " + ", ".join(f"{r} {per_row[r][-1]['coverage']:.3f}" for r in rows), file=sys.stderr)
     mean = {row: {k: float(np.mean([p[k] for p in ps])) for k in KEYS} for row, ps in per_row.items()}
-    print(f"{'row':<28}" + "".join(f"{k:>18}" for k in KEYS))
+    print(f"{'row':<34}" + "".join(f"{k:>18}" for k in KEYS))
     for row, m in mean.items():
         print(f"{row:<34}" + "".join(f"{m[k]:>18.4f}" for k in KEYS))
     print(json.dumps({"dense": str(args.dense), "n": args.n, "resim": args.resim, "h_val": h_val, "mean": mean}))
