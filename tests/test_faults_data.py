@@ -277,6 +277,31 @@ def test_every_hdf5_write_delivers_a_signal_that_lands_in_a_weakref_callback(tmp
     assert (tmp_path / "s.h5").read_bytes() == b"before" and leftovers(tmp_path) == []
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowing, as Python reports it
+def test_an_interrupt_swallowed_in_a_weakref_callback_is_raised_again_by_the_next_check():
+    """Outside a write, a SIGTERM whose Interrupted lands in a finalizer is lost ("Exception ignored in"):
+    raise_pending(), which a fit calls every step, raises it again, once."""
+    import weakref
+
+    from ndiv_data.errors import Interrupted
+    from ndiv_data.io.signals import interrupts_as_exception, raise_pending
+
+    class Handle:
+        pass
+
+    def cleanup(_):
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
+        sum(range(1000))  # the handler runs here, and Python swallows what it raises
+
+    with interrupts_as_exception():
+        handle = Handle()
+        ref = weakref.ref(handle, cleanup)  # noqa: F841 (kept alive until `del handle`)
+        del handle  # the callback runs now; its Interrupted does not reach this frame
+        with pytest.raises(Interrupted, match="SIGTERM"):
+            raise_pending()
+        raise_pending()  # reported once: nothing pending now
+
+
 @pytest.mark.parametrize("option", ["--n", "--dense-n", "--seed", "--states", "--workers"])
 def test_huge_numbers_are_one_line(option, tmp_path, capsys):
     code, err = cli(["generate", "ball", option, str(10**23), "--out", tmp_path / "o"], capsys)

@@ -8,7 +8,7 @@ was in place before (KeyboardInterrupt by default, `Interrupted` under the comma
 where the caller (io/atomic.py) removes its temporary file and leaves the previous file in place.
 
 `interrupts_as_exception()` makes SIGINT and SIGTERM raise `Interrupted` (the command-line programs
-run under it), and `ignore_interrupts()` is the initializer of worker processes: only the parent
+run under it; a raise lost in a finalizer outside such a block is raised again by `raise_pending()`), and `ignore_interrupts()` is the initializer of worker processes: only the parent
 reports an interrupt, once.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Iterator
 from ndiv_data.errors import Interrupted
 
 HELD = (signal.SIGINT, signal.SIGTERM)
-_state = {"depth": 0, "pending": None}
+_state = {"depth": 0, "pending": None, "raised": None}
 
 
 def _record(signum, _frame) -> None:
@@ -29,7 +29,18 @@ def _record(signum, _frame) -> None:
 
 
 def _raise_interrupt(signum, _frame) -> None:
+    # Kept as well as raised: a raise that lands in a finalizer or a weakref callback is printed as
+    # "Exception ignored in ..." and lost, and the command would go on; raise_pending() raises it again.
+    _state["raised"] = signum
     raise Interrupted(signal.Signals(signum).name)
+
+
+def raise_pending() -> None:
+    """Raise the interrupt again if its first raise was lost (swallowed in a finalizer). Long loops (a
+    fit's steps) call this once a round; where the first raise went through, the command has ended."""
+    signum, _state["raised"] = _state.get("raised"), None
+    if signum is not None:
+        raise Interrupted(signal.Signals(signum).name)
 
 
 @contextmanager

@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from ndiv_data.errors import NdivError
+from ndiv_data.io.signals import raise_pending
 from ndiv_train.train import distributed as ddp
 from ndiv_train.train.checkpoint import latest_checkpoint, load_checkpoint, restore, save_checkpoint, state_of
 from ndiv_train.train.data import TrainingData
@@ -127,6 +128,7 @@ def train_loop(plan: RunPlan, ctx: ddp.Context, progress: bool = True) -> FitRes
     with progress_bar(progress and ctx.is_main) as bar, side_thread(cfg, ctx) as side:
         task = bar.add_task("train", total=cfg.total_steps, completed=start, losses="")
         for step in range(start, cfg.total_steps):
+            raise_pending()  # an interrupt whose raise a finalizer swallowed ends the fit here
             if step < cfg.ae_steps:
                 stage, out = "ae", ae_step(cfg, data, trained, opts, gen)
             elif step < cfg.stage1_steps:  # F's encoder alone (nothing to do when F is taken from f_from)
