@@ -8,8 +8,9 @@ was in place before (KeyboardInterrupt by default, `Interrupted` under the comma
 where the caller (io/atomic.py) removes its temporary file and leaves the previous file in place.
 
 `interrupts_as_exception()` makes SIGINT and SIGTERM raise `Interrupted` (the command-line programs
-run under it; a raise lost in a finalizer outside such a block is raised again by `raise_pending()`), and `ignore_interrupts()` is the initializer of worker processes: only the parent
-reports an interrupt, once.
+run under it). Outside a write, a raise that lands in a finalizer is lost the same way; the handler
+keeps it, and `raise_pending()` (once a fit step) raises it again. `ignore_interrupts()` is the
+initializer of worker processes: only the parent reports an interrupt, once.
 """
 from __future__ import annotations
 
