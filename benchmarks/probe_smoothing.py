@@ -9,8 +9,9 @@ h sets how far past the training actions the estimate reaches. The noise is in t
 [-1, 1]^A (angles wrapped, the other dims clipped to the box); the estimate never sees the hidden set.
 Every h is drawn 3 times (seeds 0, 1, 2) and the 3 scores averaged. One more h is the one the training
 actions alone pick, the `smoothed` reference row's (evaluation/smoothing.py: of its grid, the h under
-which each training action, left out in turn, is likeliest), marked `(picked)`. One diagnostic row reads the hidden set, to show what the right shape buys from the
-same actions (rope and roller, whose cells are boxes): `boxes` labels each training action by its cell
+which each training action, left out in turn, is likeliest), marked `(picked)`. One diagnostic row reads
+the hidden set, to show what the right shape buys from the same actions (rope and roller, whose cells are
+boxes): `boxes` labels each training action by its cell
 and draws uniformly in the smallest box around each cell's actions, a cell chosen in proportion to its
 count. No row of the tables assumes that shape. Every row is scored by evaluation/scoring.py (JSD, SW,
 validity, coverage) against the state's truth half, and its first --resim actions are re-simulated

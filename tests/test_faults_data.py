@@ -300,6 +300,9 @@ def test_an_interrupt_swallowed_in_a_weakref_callback_is_raised_again_by_the_nex
         with pytest.raises(Interrupted, match="SIGTERM"):
             raise_pending()
         raise_pending()  # reported once: nothing pending now
+        with pytest.raises(Interrupted):  # one that went through, and that a caller caught ...
+            signal.raise_signal(signal.SIGTERM)
+    raise_pending()  # ... is not raised again after the block
 
 
 @pytest.mark.parametrize("option", ["--n", "--dense-n", "--seed", "--states", "--workers"])

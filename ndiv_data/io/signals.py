@@ -74,8 +74,12 @@ def interrupts_as_exception() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    with _handling(_raise_interrupt):
-        yield
+    _state["raised"] = None  # kept only for this block: an interrupt the caller caught never comes back later
+    try:
+        with _handling(_raise_interrupt):
+            yield
+    finally:
+        _state["raised"] = None
 
 
 @contextmanager
